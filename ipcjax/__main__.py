@@ -1,0 +1,5 @@
+import sys
+
+from ipcjax.cli import main
+
+sys.exit(main())

@@ -1,0 +1,157 @@
+"""Per-rollout metrics (SPEC §8), accumulated online in the scan carry.
+
+Memory does not grow with the horizon: each sample folds into a fixed-size
+:class:`Accumulator`, and :func:`finalize` turns it into :class:`Metrics`.
+
+Conventions:
+- State metrics (RMS, maxima, settling) cover the samples ``t = 0, dt, ..., T``
+  (``n + 1`` samples, ``t = 0`` included, eq. 54); control metrics cover the ``n`` held
+  inputs ``u_0 ... u_(n-1)``.
+- A failed rollout's metrics cover the samples before its failure (its frozen tail is not
+  averaged in); statistics treat it as a failure, never as a number.
+- Settling time is the last sample time at which the error was outside its band; a rollout
+  still outside at ``T``, or failed, is *not settled* (``nan``, censored).
+- Missing values are ``nan``: settling time of an unsettled rollout, ``estimation_rms``
+  without an ELM, ``failure_time`` of a rollout that did not fail.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Accumulator",
+    "Metrics",
+    "METRIC_NAMES",
+    "FAILURE_REASONS",
+    "init",
+    "add_state",
+    "add_control",
+    "finalize",
+    "to_dict",
+]
+
+# failure_reason codes (SPEC §2).
+FAILURE_REASONS = ("none", "non-finite state", "angle limit", "position limit")
+
+
+class Accumulator(NamedTuple):
+    n_states: jax.Array  # shape=(), state samples folded in
+    n_controls: jax.Array  # shape=(), control samples folded in
+    sum_sq_x: jax.Array  # m^2
+    sum_sq_theta: jax.Array  # rad^2
+    max_abs_x: jax.Array  # m
+    max_abs_theta: jax.Array  # rad
+    last_out_x: jax.Array  # s; -1 when never outside the band
+    last_out_theta: jax.Array  # s
+    out_at_last_x: jax.Array  # bool: outside the band at the last sample folded in
+    out_at_last_theta: jax.Array  # bool
+    max_abs_u: jax.Array  # N
+    sum_sq_u: jax.Array  # N^2; times dt at the end (fewer roundings per sample)
+    chattering: jax.Array  # N
+    prev_u: jax.Array  # N
+    sum_sq_est: jax.Array  # N^2, (d_hat - d)^2
+
+
+class Metrics(NamedTuple):
+    rms_x: jax.Array  # m, eq. (54)
+    rms_theta: jax.Array  # rad, eq. (54)
+    settling_time_x: jax.Array  # s, nan if not settled
+    settling_time_theta: jax.Array  # s, nan if not settled
+    max_abs_u: jax.Array  # N
+    control_energy: jax.Array  # N^2 s, int u^2 dt
+    chattering: jax.Array  # N, sum |u_k - u_(k-1)|
+    max_abs_theta: jax.Array  # rad
+    max_abs_x: jax.Array  # m
+    failed: jax.Array  # bool
+    failure_time: jax.Array  # s, nan if not failed
+    estimation_rms: jax.Array  # N, nan without ELM
+    failure_reason: jax.Array  # int, index into FAILURE_REASONS
+
+
+METRIC_NAMES = Metrics._fields
+
+
+def init(dtype) -> Accumulator:
+    z = jnp.zeros((), dtype)
+    never = jnp.full((), -1.0, dtype)
+    no = jnp.zeros((), bool)
+    return Accumulator(z, z, z, z, z, z, never, never, no, no, z, z, z, z, z)
+
+
+def add_state(acc: Accumulator, alive, t, e_x, e_theta, band_x, band_theta) -> Accumulator:
+    """Fold in one state sample at time ``t`` (errors ``e_x`` m, ``e_theta`` rad)."""
+    w = alive.astype(e_x.dtype)
+    out_x = jnp.abs(e_x) > band_x
+    out_theta = jnp.abs(e_theta) > band_theta
+    return acc._replace(
+        n_states=acc.n_states + w,
+        sum_sq_x=acc.sum_sq_x + w * e_x**2,
+        sum_sq_theta=acc.sum_sq_theta + w * e_theta**2,
+        max_abs_x=jnp.where(alive, jnp.maximum(acc.max_abs_x, jnp.abs(e_x)), acc.max_abs_x),
+        max_abs_theta=jnp.where(
+            alive, jnp.maximum(acc.max_abs_theta, jnp.abs(e_theta)), acc.max_abs_theta
+        ),
+        last_out_x=jnp.where(alive & out_x, t, acc.last_out_x),
+        last_out_theta=jnp.where(alive & out_theta, t, acc.last_out_theta),
+        out_at_last_x=jnp.where(alive, out_x, acc.out_at_last_x),
+        out_at_last_theta=jnp.where(alive, out_theta, acc.out_at_last_theta),
+    )
+
+
+def add_control(acc: Accumulator, alive, u, est_error) -> Accumulator:
+    """Fold in one held input ``u`` (N) and the ELM error ``d_hat - d`` (N) of that sample."""
+    w = alive.astype(u.dtype)
+    first = acc.n_controls == 0
+    return acc._replace(
+        n_controls=acc.n_controls + w,
+        max_abs_u=jnp.where(alive, jnp.maximum(acc.max_abs_u, jnp.abs(u)), acc.max_abs_u),
+        sum_sq_u=acc.sum_sq_u + w * u**2,
+        chattering=acc.chattering + jnp.where(first, 0.0, w * jnp.abs(u - acc.prev_u)),
+        prev_u=jnp.where(alive, u, acc.prev_u),
+        sum_sq_est=acc.sum_sq_est + w * est_error**2,
+    )
+
+
+def finalize(acc: Accumulator, dt, failed, failure_time, failure_reason, uses_elm: bool) -> Metrics:
+    nan = jnp.full((), jnp.nan, acc.sum_sq_x.dtype)
+
+    def settling(last_out, out_at_end):
+        settled = ~failed & ~out_at_end
+        return jnp.where(settled, jnp.maximum(last_out, 0.0), nan)
+
+    n_states = jnp.maximum(acc.n_states, 1.0)
+    n_controls = jnp.maximum(acc.n_controls, 1.0)
+    return Metrics(
+        rms_x=jnp.sqrt(acc.sum_sq_x / n_states),
+        rms_theta=jnp.sqrt(acc.sum_sq_theta / n_states),
+        settling_time_x=settling(acc.last_out_x, acc.out_at_last_x),
+        settling_time_theta=settling(acc.last_out_theta, acc.out_at_last_theta),
+        max_abs_u=acc.max_abs_u,
+        control_energy=acc.sum_sq_u * dt,
+        chattering=acc.chattering,
+        max_abs_theta=acc.max_abs_theta,
+        max_abs_x=acc.max_abs_x,
+        failed=failed,
+        failure_time=jnp.where(failed, failure_time, nan),
+        estimation_rms=jnp.sqrt(acc.sum_sq_est / n_controls) if uses_elm else nan,
+        failure_reason=failure_reason,
+    )
+
+
+def to_dict(metrics: Metrics) -> dict:
+    """Plain Python values for one rollout: floats, ``None`` where a value does not exist."""
+    out = {}
+    for name, value in zip(METRIC_NAMES, metrics, strict=True):
+        v = np.asarray(value)
+        if name == "failed":
+            out[name] = bool(v)
+        elif name == "failure_reason":
+            out[name] = FAILURE_REASONS[int(v)]
+        else:
+            out[name] = float(v) if np.isfinite(v) else None
+    return out

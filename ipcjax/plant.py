@@ -1,0 +1,121 @@
+"""Inverted pendulum on a cart: parameters and continuous-time dynamics (SPEC §1).
+
+State ``x = [x, xdot, theta, thetadot]`` (m, m/s, rad, rad/s), ``theta = 0`` upright,
+signs as in the paper's eq. (1). Input ``u`` and disturbance ``d`` are horizontal forces on
+the cart (N). Everything here is pure and jittable; :class:`PlantParams` is passed into
+every call so that ``vmap`` over masses and ``grad`` over lengths just work.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ipcjax._validation import check, is_concrete, pytree_dataclass
+
+__all__ = [
+    "PlantParams",
+    "AffineTerms",
+    "affine_terms",
+    "accelerations",
+    "vector_field",
+    "energy",
+    "DisturbanceChannel",
+]
+
+DisturbanceChannel = Literal["force", "cart"]
+
+
+@pytree_dataclass
+class PlantParams:
+    """Physical parameters (Table 1). Derived quantities are computed where used, never stored.
+
+    Attributes:
+        m: pendulum mass, kg (> 0).
+        M: cart mass, kg (> 0).
+        L: pendulum length, m (> 0).
+        g: gravitational acceleration, m/s^2 (> 0).
+    """
+
+    m: float = 0.14
+    M: float = 1.0
+    L: float = 0.125
+    g: float = 9.8
+
+    def __post_init__(self):
+        if not is_concrete((self.m, self.M, self.L, self.g)):
+            return
+        check("pendulum mass m", self.m, lambda v: v > 0, "> 0 kg")
+        check("cart mass M", self.M, lambda v: v > 0, "> 0 kg")
+        check("pendulum length L", self.L, lambda v: v > 0, "> 0 m")
+        check("gravity g", self.g, lambda v: v > 0, "> 0 m/s^2")
+
+    def scaled(self, cart_mass_scale=1.0, pole_mass_scale=1.0) -> PlantParams:
+        """The same plant with ``M`` and ``m`` multiplied by the given factors (traced-safe)."""
+        return dataclasses.replace(self, m=self.m * pole_mass_scale, M=self.M * cart_mass_scale)
+
+
+class AffineTerms(NamedTuple):
+    """Control-affine form ``xddot = f1 + g1 F``, ``thetaddot = f2 + g2 F`` (eqs. 4-7)."""
+
+    f1: jax.Array  # m/s^2
+    g1: jax.Array  # 1/kg
+    f2: jax.Array  # rad/s^2
+    g2: jax.Array  # rad/(kg m)
+
+
+def affine_terms(params: PlantParams, state: jax.Array) -> AffineTerms:
+    """``f1, g1, f2, g2`` of SPEC §1 (eq. 1 solved for the accelerations).
+
+    Args:
+        params: plant parameters.
+        state: ``[x, xdot, theta, thetadot]``, shape ``(4,)``.
+    """
+    m, M, L, g = params.m, params.M, params.L, params.g
+    theta, thetadot = state[2], state[3]
+    s, c = jnp.sin(theta), jnp.cos(theta)
+    D = M + m * s**2  # determinant of the mass matrix of eq. (4), divided by m L^2
+    f1 = (m * L * thetadot**2 * s - m * g * s * c) / D
+    f2 = ((M + m) * g * s - m * L * thetadot**2 * s * c) / (L * D)
+    return AffineTerms(f1=f1, g1=1.0 / D, f2=f2, g2=-c / (L * D))
+
+
+def accelerations(
+    params: PlantParams,
+    state: jax.Array,
+    u: jax.Array,
+    d: jax.Array,
+    channel: DisturbanceChannel = "force",
+) -> tuple[jax.Array, jax.Array]:
+    """``(xddot, thetaddot)`` for control force ``u`` and disturbance force ``d`` (N).
+
+    ``channel="force"`` (default): ``d`` acts on the cart like ``u`` and so reaches both rows.
+    ``channel="cart"``: the paper's eq. (3), ``thetaddot = f2 + g2 u`` (``d`` dropped there).
+    """
+    t = affine_terms(params, state)
+    xddot = t.f1 + t.g1 * (u + d)
+    pole_force = u + d if channel == "force" else u
+    return xddot, t.f2 + t.g2 * pole_force
+
+
+def vector_field(params, state, u, d, channel: DisturbanceChannel = "force") -> jax.Array:
+    """``dx/dt`` of the state, shape ``(4,)``."""
+    xddot, thetaddot = accelerations(params, state, u, d, channel)
+    return jnp.stack([state[1], xddot, state[3], thetaddot])
+
+
+def energy(params: PlantParams, state: jax.Array) -> jax.Array:
+    """Total mechanical energy, J (conserved when ``u = d = 0``; potential zero at the pivot).
+
+    The pendulum is a point mass ``m`` at distance ``L`` from the pivot, which is what
+    eq. (1) describes (its rotational inertia about the pivot is ``m L^2``).
+    """
+    m, M, L, g = params.m, params.M, params.L, params.g
+    xdot, theta, thetadot = state[1], state[2], state[3]
+    vx = xdot + L * thetadot * jnp.cos(theta)
+    vy = -L * thetadot * jnp.sin(theta)
+    kinetic = 0.5 * M * xdot**2 + 0.5 * m * (vx**2 + vy**2)
+    return kinetic + m * g * L * jnp.cos(theta)
