@@ -140,14 +140,102 @@ def _run_simulate(args) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def _add_sweep(sub):
+    p = sub.add_parser("sweep", help="run a Monte Carlo sweep described by a TOML file")
+    p.add_argument("config", help="design file (TOML), see examples/")
+    p.add_argument("--out", default=None, help="output folder (default results/<config name>)")
+    p.add_argument("--resume", action="store_true", help="keep finished chunks in --out")
+    p.add_argument("--chunk-size", type=_positive_int, default=1024)
+    p.add_argument(
+        "--devices",
+        type=_positive_int,
+        default=None,
+        help="devices to shard over (default all; on CPU this also sets "
+        "XLA_FLAGS=--xla_force_host_platform_device_count=N)",
+    )
+    p.add_argument("--csv", action="store_true", help="also write rollouts.csv")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_sweep)
+    s = sub.add_parser("summarize", help="rebuild tables and figures of a finished sweep")
+    s.add_argument("dir")
+    s.set_defaults(func=_run_summarize)
+
+
+def _run_sweep(args) -> int:
+    from pathlib import Path
+
+    from ipcjax.design import load_design
+
+    design = load_design(args.config)  # checked before anything is written
+    out = Path(args.out or Path("results") / Path(args.config).stem)
+    from ipcjax.engine import run_sweep
+    from ipcjax.report import write_report
+
+    df = run_sweep(
+        design,
+        out,
+        chunk_size=args.chunk_size,
+        devices=args.devices,
+        resume=args.resume,
+        quiet=args.quiet,
+        csv=args.csv,
+    )
+    from ipcjax.engine import read_rollouts
+
+    df, meta = read_rollouts(out)
+    print(write_report(df, meta, out))
+    print(f"wrote {out}")
+    return 0
+
+
+def _run_summarize(args) -> int:
+    from ipcjax.engine import read_rollouts
+    from ipcjax.report import write_report
+
+    df, meta = read_rollouts(args.dir)
+    print(write_report(df, meta, args.dir))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ipcjax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_simulate(sub)
+    _add_sweep(sub)
     return parser
 
 
+def _force_host_devices(argv):
+    """``--devices N`` on CPU needs N host devices, fixed before JAX starts its backend."""
+    import os
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for i, arg in enumerate(argv):
+        value = (
+            arg.split("=", 1)[1]
+            if arg.startswith("--devices=")
+            else (argv[i + 1] if arg == "--devices" and i + 1 < len(argv) else None)
+        )
+        if value and value.isdigit() and int(value) > 1:
+            flags = os.environ.get("XLA_FLAGS", "")
+            if "xla_force_host_platform_device_count" not in flags:
+                os.environ["XLA_FLAGS"] = (
+                    f"{flags} --xla_force_host_platform_device_count={value}"
+                ).strip()
+
+
 def main(argv=None) -> int:
+    _force_host_devices(argv)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

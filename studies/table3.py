@@ -30,27 +30,31 @@ SCENARIO_NAMES = ("nominal", "uncertainty", "shock", "periodic")
 
 
 def run_cell(controller, scenario, composition, elm_law, seeds):
-    config, params = ipcjax.build(controller, scenario, composition=composition,
-                                  elm_law=elm_law)
+    config, params = ipcjax.build(controller, scenario, composition=composition, elm_law=elm_law)
     n = seeds if config.controller.uses_elm else 1
-    batch = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)),
-                         params)
+    batch = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
     keys = jax.vmap(jax.random.key)(jnp.arange(n))
     m = batch_metrics(config, batch, keys)
     failed = np.asarray(m.failed)
-    row = {"controller": controller, "scenario": scenario, "composition": composition,
-           "elm_law": elm_law if config.controller.uses_elm else "n/a",
-           "n_rollouts": n, "n_failed": int(failed.sum())}
+    row = {
+        "controller": controller,
+        "scenario": scenario,
+        "composition": composition,
+        "elm_law": elm_law if config.controller.uses_elm else "n/a",
+        "n_rollouts": n,
+        "n_failed": int(failed.sum()),
+    }
     for name in ("rms_x", "rms_theta"):
         ok = np.asarray(getattr(m, name))[~failed]
-        q25, q50, q75 = (np.percentile(ok, [25, 50, 75]) if ok.size else (np.nan,) * 3)
+        q25, q50, q75 = np.percentile(ok, [25, 50, 75]) if ok.size else (np.nan,) * 3
         row.update({f"{name}_median": q50, f"{name}_q25": q25, f"{name}_q75": q75})
     paper_x, paper_theta = TABLE3[(controller, scenario)]
     row["paper_rms_x"], row["paper_rms_theta"] = paper_x, paper_theta
     for name, paper in (("rms_x", paper_x), ("rms_theta", paper_theta)):
         ours = row[f"{name}_median"]
         row[f"{name}_reproduced"] = bool(
-            row["n_failed"] == 0 and abs(ours - paper) <= REPRODUCTION_TOLERANCE * paper)
+            row["n_failed"] == 0 and abs(ours - paper) <= REPRODUCTION_TOLERANCE * paper
+        )
     return row
 
 
@@ -59,13 +63,15 @@ def table(seeds: int) -> pd.DataFrame:
     for composition in ("hierarchical", "paper"):
         for controller in PAPER_CONTROLLERS:
             uses_elm = ipcjax.ControllerSpec(controller).uses_elm
-            for elm_law in (("lyapunov", "paper") if uses_elm else ("lyapunov",)):
+            for elm_law in ("lyapunov", "paper") if uses_elm else ("lyapunov",):
                 for scenario in SCENARIO_NAMES:
                     rows.append(run_cell(controller, scenario, composition, elm_law, seeds))
                     r = rows[-1]
-                    print(f"  {composition:12s} {controller:10s} {r['elm_law']:8s} "
-                          f"{scenario:11s} failed {r['n_failed']}/{r['n_rollouts']}",
-                          flush=True)
+                    print(
+                        f"  {composition:12s} {controller:10s} {r['elm_law']:8s} "
+                        f"{scenario:11s} failed {r['n_failed']}/{r['n_rollouts']}",
+                        flush=True,
+                    )
     return pd.DataFrame(rows)
 
 
@@ -97,7 +103,8 @@ def markdown(df: pd.DataFrame, seeds: int) -> str:
             f"| {r.composition} | {r.controller} | {r.elm_law} | {r.scenario} | "
             f"{r.n_failed}/{r.n_rollouts} | {_cell(r, 'rms_x')} | {r.paper_rms_x:.4f} | "
             f"{'yes' if r.rms_x_reproduced else 'no'} | {_cell(r, 'rms_theta')} | "
-            f"{r.paper_rms_theta:.4f} | {'yes' if r.rms_theta_reproduced else 'no'} |")
+            f"{r.paper_rms_theta:.4f} | {'yes' if r.rms_theta_reproduced else 'no'} |"
+        )
     n_cells = 2 * len(df)
     n_yes = int(df.rms_x_reproduced.sum() + df.rms_theta_reproduced.sum())
     lines += ["", f"Reproduced: {n_yes} of {n_cells} RMS figures."]
@@ -131,17 +138,22 @@ def figures(out: Path, composition: str = "hierarchical", elm_law: str = "lyapun
     runs = {}
     for scenario in SCENARIO_NAMES:
         for controller in PAPER_CONTROLLERS:
-            r = ipcjax.simulate(controller, scenario, composition=composition, elm_law=elm_law,
-                                record=True, seed=0)
+            r = ipcjax.simulate(
+                controller, scenario, composition=composition, elm_law=elm_law, record=True, seed=0
+            )
             m = metrics.to_dict(r.metrics)
-            runs[(scenario, controller)] = (r.trajectory, m["failed"],
-                                            m["failure_time"] or np.inf)
+            runs[(scenario, controller)] = (r.trajectory, m["failed"], m["failure_time"] or np.inf)
     for number, (scenario, panels, what) in FIGURES.items():
         elm_only = panels[0] == "d_hat"
-        chosen = {c: runs[(scenario, c)] for c in PAPER_CONTROLLERS
-                  if not elm_only or ipcjax.ControllerSpec(c).uses_elm}
-        title = (f"Fig. {number} equivalent: {what}, scenario '{scenario}'\n"
-                 f"({composition} composition, ELM law {elm_law}, ELM seed 0)")
+        chosen = {
+            c: runs[(scenario, c)]
+            for c in PAPER_CONTROLLERS
+            if not elm_only or ipcjax.ControllerSpec(c).uses_elm
+        }
+        title = (
+            f"Fig. {number} equivalent: {what}, scenario '{scenario}'\n"
+            f"({composition} composition, ELM law {elm_law}, ELM seed 0)"
+        )
         fig = panel_figure(chosen, panels, title, true_disturbance=elm_only)
         fig.savefig(out / f"fig{number:02d}_{scenario}_{'_'.join(panels)}.png", dpi=110)
         plt.close(fig)

@@ -1,0 +1,216 @@
+"""Run a :class:`~ipcjax.design.SweepDesign`: chunked, sharded, resumable (issue 3).
+
+Per controller structure one function is compiled: ``shard_map`` over the devices of a
+1-D mesh, each device running :func:`ipcjax.batch.metrics_in_lanes` on its share. A chunk
+of rows is padded to a multiple of ``devices x lanes`` and its metrics are written to
+``OUT/chunks/`` as soon as they are back, so an interruption loses at most the chunk in
+flight; ``resume=True`` skips the chunks already on disk. The final table
+``OUT/rollouts.parquet`` is written atomically (temporary file, then rename). Because every
+device runs the same lane-block program, a rollout's numbers do not depend on the chunk
+size or the number of devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from jax.sharding import Mesh, PartitionSpec
+
+from ipcjax import __version__
+from ipcjax.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
+from ipcjax.controllers import ControllerSpec
+from ipcjax.design import AXES, SweepDesign, rollout_table
+from ipcjax.metrics import FAILURE_REASONS, METRIC_NAMES
+from ipcjax.scenarios import scenario as named_scenario
+from ipcjax.simulate import SimConfig, SimParams, n_steps_for
+
+__all__ = ["run_sweep", "read_rollouts", "chunk_runner", "params_for_rows", "ROLLOUTS_FILE"]
+
+ROLLOUTS_FILE = "rollouts.parquet"
+_MANIFEST = "manifest.json"
+
+
+def params_for_rows(design: SweepDesign, rows: pd.DataFrame) -> SimParams:
+    """Batched :class:`SimParams` for a block of rows (leading axis = rows)."""
+    base = SimParams(scenario=named_scenario(design.scenario), dt=design.dt)
+    n = len(rows)
+    batch = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)), base)
+    fields = {}
+    for axis in design.axes:
+        for field in AXES[axis.name][0]:
+            fields[field] = rows[axis.name].to_numpy(float)
+    return dataclasses.replace(batch, scenario=dataclasses.replace(batch.scenario, **fields))
+
+
+def chunk_runner(config: SimConfig, devices: list, lanes: int) -> Callable:
+    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``."""
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    spec = PartitionSpec("batch")
+
+    def local(params, keys):
+        return metrics_in_lanes(config, params, keys, lanes)
+
+    # check_vma=False: the scan carries start from constants (zeros) and become per-device
+    # values; every input and output is split along the batch axis, so nothing is replicated.
+    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
+
+
+def _metrics_frame(m, n) -> pd.DataFrame:
+    cols = {}
+    for name, value in zip(METRIC_NAMES, m, strict=True):
+        v = np.asarray(value)[:n]
+        cols[name] = np.asarray(FAILURE_REASONS)[v] if name == "failure_reason" else v
+    return pd.DataFrame(cols)
+
+
+def _versions(devices) -> dict:
+    import numpy
+    import scipy
+
+    return {
+        "ipcjax": __version__,
+        "jax": jax.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "pandas": pd.__version__,
+        "python": platform.python_version(),
+        "platform": devices[0].platform,
+        "devices": len(devices),
+    }
+
+
+def _write_parquet(df: pd.DataFrame, path: Path, metadata: dict):
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[b"ipcjax"] = json.dumps(metadata).encode()
+    tmp = path.with_name(path.name + ".tmp")
+    pq.write_table(table.replace_schema_metadata(meta), tmp)
+    os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+
+
+def read_rollouts(out: str | Path) -> tuple[pd.DataFrame, dict]:
+    """The rollouts table of a finished sweep and its metadata (design, versions)."""
+    path = Path(out) / ROLLOUTS_FILE
+    if not path.exists():
+        raise ValueError(f"{str(path)!r}: no such file (run the sweep first)")
+    table = pq.read_table(path)
+    meta = json.loads(table.schema.metadata[b"ipcjax"])
+    return table.to_pandas(), meta
+
+
+def run_sweep(
+    design: SweepDesign,
+    out: str | Path,
+    *,
+    chunk_size: int = 1024,
+    devices: int | None = None,
+    lanes: int = DEFAULT_LANES,
+    resume: bool = False,
+    quiet: bool = False,
+    csv: bool = False,
+    on_chunk: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """Run every rollout of ``design`` and return the tidy table (one row per rollout).
+
+    Args:
+        design: the experiment.
+        out: output folder (``chunks/``, ``manifest.json``, ``rollouts.parquet``).
+        chunk_size: rollouts per chunk (>= 1): the unit of writing and of loss on interrupt.
+        devices: how many of ``jax.devices()`` to shard over (default all).
+        lanes: lane-block width (see :mod:`ipcjax.batch`).
+        resume: keep the chunks already in ``out`` (the design must be the same).
+        quiet: no progress bar.
+        csv: also write ``rollouts.csv``.
+        on_chunk: called with each chunk's name after it is computed (tests, logging).
+    """
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+    if not (isinstance(lanes, int) and lanes >= 1):
+        raise ValueError(f"lanes = {lanes!r}: must be an integer >= 1")
+    available = jax.devices()
+    n_dev = len(available) if devices is None else devices
+    if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
+        raise ValueError(
+            f"devices = {devices!r}: must be between 1 and the {len(available)} "
+            "device(s) JAX sees (on CPU, set XLA_FLAGS="
+            "--xla_force_host_platform_device_count=N before starting)"
+        )
+    devs = available[:n_dev]
+    out = Path(out)
+    chunk_dir = out / "chunks"
+    manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
+    manifest_path = out / _MANIFEST
+    if resume and manifest_path.exists():
+        old = json.loads(manifest_path.read_text())
+        if old != manifest:
+            raise ValueError(
+                f"--resume: {str(out)!r} holds a different sweep (design, chunk "
+                "size or lanes differ); use a new --out or drop --resume"
+            )
+    elif not resume and chunk_dir.exists() and any(chunk_dir.iterdir()):
+        for stale in chunk_dir.glob("*.parquet"):
+            stale.unlink()
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    manifest_path.write_text(json.dumps(manifest, indent=1))
+
+    table = rollout_table(design)
+    n_steps = n_steps_for(design.T, design.dt)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(table), unit="rollout", disable=quiet, smoothing=0.1)
+    parts = []
+    width = n_dev * lanes
+    for s_idx, spec in enumerate(design.structures()):
+        rows = table[
+            (table.controller == spec.name)
+            & (table.composition == spec.composition)
+            & (table.elm_law == (spec.elm_law if spec.uses_elm else "n/a"))
+        ]
+        config = SimConfig(
+            controller=ControllerSpec(spec.name, spec.composition, spec.elm_law), n_steps=n_steps
+        )
+        runner = None
+        for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
+            block = rows.iloc[start : start + chunk_size]
+            name = f"s{s_idx:02d}-c{c_idx:06d}"
+            path = chunk_dir / f"{name}.parquet"
+            if resume and path.exists():
+                parts.append(pq.read_table(path).to_pandas())
+                bar.update(len(block))
+                continue
+            runner = runner or chunk_runner(config, devs, lanes)
+            params = params_for_rows(design, block)
+            keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
+            params, keys = pad_to_lanes((params, keys), width)
+            m = runner(params, keys)
+            frame = pd.concat([block.reset_index(drop=True), _metrics_frame(m, len(block))], axis=1)
+            _write_parquet(frame, path, {"chunk": name})
+            parts.append(frame)
+            bar.update(len(block))
+            if on_chunk is not None:
+                on_chunk(name)
+    bar.close()
+    result = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
+    metadata = {
+        "design": design.to_dict(),
+        "versions": _versions(devs),
+        "chunk_size": chunk_size,
+        "lanes": lanes,
+    }
+    _write_parquet(result, out / ROLLOUTS_FILE, metadata)
+    if csv:
+        tmp = out / "rollouts.csv.tmp"
+        result.to_csv(tmp, index=False)
+        os.replace(tmp, out / "rollouts.csv")
+    return result

@@ -1,0 +1,201 @@
+"""Figures of sweep results (issue 3), written as PNG and PDF. Each says what it shows:
+axes with units, controllers, rollout counts and failures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from ipcjax.stats import GROUP, survival_curve, wilson_interval  # noqa: E402
+
+__all__ = ["write_figures"]
+
+UNITS = {
+    "mass_scale": "x nominal",
+    "cart_mass_scale": "x nominal",
+    "pole_mass_scale": "x nominal",
+    "shock_amplitude": "N",
+    "shock_onset": "s",
+    "shock_duration": "s",
+    "periodic_amplitude": "N",
+    "periodic_frequency": "rad/s",
+    "theta0": "rad",
+}
+
+
+def _label(key) -> str:
+    name, comp, law = key
+    text = name if comp == "hierarchical" else f"{name} ({comp})"
+    return text if law in ("n/a", "lyapunov") else f"{text}, ELM law {law}"
+
+
+def _save(fig, out: Path, stem: str, written: list):
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"{stem}.{ext}", dpi=120)
+        written.append(out / f"{stem}.{ext}")
+    plt.close(fig)
+
+
+def _failure_vs_axis(df, axis, out, written):
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, g in df.groupby(GROUP, sort=False):
+        per = g.groupby(axis).failed.agg(["sum", "count"]).sort_index()
+        rate = per["sum"] / per["count"]
+        ci = np.array(
+            [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
+        )
+        (line,) = ax.plot(
+            per.index,
+            rate,
+            marker="o",
+            ms=3,
+            label=f"{_label(key)} ({int(per['sum'].sum())}/{len(g)} failed)",
+        )
+        ax.fill_between(per.index, ci[:, 0], ci[:, 1], color=line.get_color(), alpha=0.15)
+    if axis.endswith("mass_scale"):
+        ax.set_xscale("log")
+    ax.set_xlabel(f"{axis} ({UNITS.get(axis, '')})")
+    ax.set_ylabel("failure rate (95 % Wilson interval)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"Failure rate against {axis}, {len(df)} rollouts", fontsize=10)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, out, f"failure_rate_vs_{axis}", written)
+
+
+def _heatmaps(df, ax_x, ax_y, out, written):
+    for key, g in df.groupby(GROUP, sort=False):
+        fail = g.pivot_table(index=ax_y, columns=ax_x, values="failed", aggfunc="mean")
+        rms = (
+            g[~g.failed]
+            .pivot_table(index=ax_y, columns=ax_x, values="rms_theta", aggfunc="median")
+            .reindex_like(fail)
+        )
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        for a, data, title, cmap in (
+            (axes[0], fail, "failure rate", "Reds"),
+            (axes[1], rms, "median angle RMS (rad), survivors", "viridis"),
+        ):
+            im = a.pcolormesh(
+                np.arange(data.shape[1] + 1),
+                np.arange(data.shape[0] + 1),
+                data.to_numpy(float),
+                cmap=cmap,
+                shading="flat",
+            )
+            a.set_xticks(
+                np.arange(data.shape[1]) + 0.5,
+                [f"{v:.3g}" for v in data.columns],
+                rotation=60,
+                fontsize=7,
+            )
+            a.set_yticks(
+                np.arange(data.shape[0]) + 0.5, [f"{v:.3g}" for v in data.index], fontsize=7
+            )
+            a.set_xlabel(f"{ax_x} ({UNITS.get(ax_x, '')})")
+            a.set_ylabel(f"{ax_y} ({UNITS.get(ax_y, '')})")
+            a.set_title(title, fontsize=9)
+            fig.colorbar(im, ax=a)
+        fig.suptitle(
+            f"{_label(key)}: {len(g)} rollouts, {int(g.failed.sum())} failed "
+            "(blank: every rollout failed)",
+            fontsize=10,
+        )
+        _save(fig, out, f"heatmap_{ax_x}_{ax_y}_{key[0]}_{key[1]}_{key[2]}", written)
+
+
+def _ecdf(df, out, written):
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, g in df.groupby(GROUP, sort=False):
+        v = np.sort(g[~g.failed].rms_theta.to_numpy(float))
+        if v.size:
+            # the curve tops out at the survivors' share: failures are not averaged in
+            ax.step(
+                v,
+                np.arange(1, v.size + 1) / len(g),
+                where="post",
+                label=f"{_label(key)} ({int(g.failed.sum())}/{len(g)} failed)",
+            )
+    ax.set_xscale("log")
+    ax.set_xlabel("angle RMS (rad)")
+    ax.set_ylabel("fraction of all rollouts (failures never reach 1)")
+    ax.set_title("ECDF of angle RMS over the rollouts that did not fail", fontsize=10)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, out, "ecdf_rms_theta", written)
+
+
+def _survival(df, T, out, written):
+    t = np.linspace(0, T, 400)
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, g in df.groupby(GROUP, sort=False):
+        st = np.where(g.failed, np.nan, g.settling_time_theta.to_numpy(float))
+        ax.step(
+            t,
+            survival_curve(st, t),
+            where="post",
+            label=f"{_label(key)} ({int(g.failed.sum())} failed, counted as never settled)",
+        )
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("fraction not yet settled (|theta| > band)")
+    ax.set_title(
+        f"Settling-time survival, {len(df)} rollouts; unsettled at T = {T:g} s are censored",
+        fontsize=9,
+    )
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, out, "settling_survival_theta", written)
+
+
+def _seed_spread(df, axis, out, written):
+    elm = df[df.elm_law != "n/a"]
+    if elm.empty or elm.seed.nunique() < 2:
+        return
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for key, g in elm.groupby(GROUP, sort=False):
+        ok = g[~g.failed]
+        per = ok.groupby(axis).rms_theta
+        x = per.median().index
+        (line,) = ax.plot(
+            x,
+            per.median(),
+            marker="o",
+            ms=3,
+            label=f"{_label(key)}: median, 5-95 % over {g.seed.nunique()} seeds",
+        )
+        ax.fill_between(
+            x, per.quantile(0.05), per.quantile(0.95), color=line.get_color(), alpha=0.2
+        )
+    if axis.endswith("mass_scale"):
+        ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"{axis} ({UNITS.get(axis, '')})")
+    ax.set_ylabel("angle RMS (rad), rollouts that did not fail")
+    ax.set_title("Spread over ELM seeds", fontsize=10)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, out, f"elm_seed_spread_{axis}", written)
+
+
+def write_figures(df: pd.DataFrame, design: dict, out: str | Path) -> list[Path]:
+    """All sweep figures for a rollouts table; returns the files written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    axes = [a["name"] for a in design["axes"]]
+    written: list[Path] = []
+    for axis in axes:
+        _failure_vs_axis(df, axis, out, written)
+    if len(axes) >= 2:
+        _heatmaps(df, axes[0], axes[1], out, written)
+    _ecdf(df, out, written)
+    _survival(df, design["T"], out, written)
+    _seed_spread(df, axes[0], out, written)
+    return written

@@ -1,0 +1,46 @@
+"""Shared command line of the sweep studies: run a design, write the report, print it."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+# One XLA host device per core, fixed before JAX starts, so a sweep fills every core.
+if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform"
+        f"_device_count={os.cpu_count() or 1}"
+    ).strip()
+
+
+def run(description: str, name: str, make_design, argv=None) -> int:
+    """``make_design(full: bool, args) -> SweepDesign``; returns an exit status."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--full", action="store_true", help="the large version")
+    parser.add_argument("--out", default=f"results/{name}")
+    parser.add_argument("--chunk-size", type=int, default=1024)
+    parser.add_argument("--resume", action="store_true", help="keep finished chunks")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    from ipcjax.engine import read_rollouts, run_sweep
+    from ipcjax.report import write_report
+
+    try:
+        design = make_design(args.full, args)
+        start = time.perf_counter()
+        run_sweep(
+            design, args.out, chunk_size=args.chunk_size, resume=args.resume, quiet=args.quiet
+        )
+        df, meta = read_rollouts(args.out)
+        print(write_report(df, meta, args.out))
+    except ValueError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"{len(df)} rollouts in {time.perf_counter() - start:.1f} s on "
+        f"{meta['versions']['devices']} {meta['versions']['platform']} device(s); "
+        f"wrote {args.out}/ (rollouts.parquet, summary.csv/.md, figures/)"
+    )
+    return 0

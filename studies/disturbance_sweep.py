@@ -1,0 +1,47 @@
+"""Robustness against disturbances: shock amplitude x onset, and periodic amplitude x
+frequency, for the five paper controllers and LQR.
+
+    python studies/disturbance_sweep.py [--full]
+
+Writes results/disturbance_sweep/shock/ and results/disturbance_sweep/periodic/.
+"""
+
+import sys
+
+from _study import run
+
+from ipcjax.controllers import CONTROLLERS
+from ipcjax.design import Axis, SweepDesign
+
+KIND = {"which": "shock"}
+
+
+def design(full: bool, args) -> SweepDesign:
+    n = 12 if full else 6
+    if KIND["which"] == "shock":
+        axes = (Axis("shock_amplitude", 0.0, 30.0, num=n), Axis("shock_onset", 1.0, 8.0, num=n))
+    else:
+        axes = (
+            Axis("periodic_amplitude", 0.0, 10.0, num=n),
+            Axis("periodic_frequency", 0.5, 20.0, num=n, log=True),
+        )
+    return SweepDesign(
+        axes=axes,
+        controllers=tuple(CONTROLLERS),
+        seeds=64 if full else 4,
+        scenario=KIND["which"],
+        T=10.0,
+    )
+
+
+if __name__ == "__main__":
+    status = 0
+    argv = sys.argv[1:]
+    out = "results/disturbance_sweep"
+    for which in ("shock", "periodic"):
+        KIND["which"] = which
+        extra = [] if "--out" in argv else ["--out", f"{out}/{which}"]
+        status = status or run(
+            __doc__.splitlines()[0], f"disturbance_sweep/{which}", design, argv + extra
+        )
+    sys.exit(status)
