@@ -153,7 +153,7 @@ def run_sweep(
     manifest_path = out / _MANIFEST
     if resume and manifest_path.exists():
         old = json.loads(manifest_path.read_text())
-        if old != manifest:
+        if old != json.loads(json.dumps(manifest)):  # tuples come back as lists
             raise ValueError(
                 f"--resume: {str(out)!r} holds a different sweep (design, chunk "
                 "size or lanes differ); use a new --out or drop --resume"

@@ -109,7 +109,9 @@ def _heatmaps(df, ax_x, ax_y, out, written):
             "(blank: every rollout failed)",
             fontsize=10,
         )
-        _save(fig, out, f"heatmap_{ax_x}_{ax_y}_{key[0]}_{key[1]}_{key[2]}", written)
+        _save(
+            fig, out, f"heatmap_{ax_x}_{ax_y}_{key[0]}_{key[1]}_{key[2]}".replace("/", ""), written
+        )
 
 
 def _ecdf(df, out, written):

@@ -1,0 +1,309 @@
+"""Sweeps: designs, the engine's invariances, resume, statistics, the command line."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import ipcjax
+from ipcjax import metrics
+from ipcjax.design import Axis, SweepDesign, design_from_dict, rollout_table
+from ipcjax.engine import read_rollouts, run_sweep
+from ipcjax.stats import (
+    censored_median,
+    robustness_margin,
+    summarize,
+    survival_curve,
+    wilson_interval,
+)
+
+SMALL = SweepDesign(
+    axes=(Axis("mass_scale", 0.5, 3.0, num=4, log=True),),
+    controllers=("hnftsm", "elm-hnftsm"),
+    seeds=3,
+    T=0.6,
+)
+METRIC_COLS = [m for m in metrics.METRIC_NAMES]
+
+
+def test_rollout_table_counts_seeds_only_for_elm_controllers():
+    t = rollout_table(SMALL)
+    assert len(t) == 4 * 1 + 4 * 3
+    assert set(t[t.controller == "hnftsm"].seed) == {0}
+    assert set(t[t.controller == "elm-hnftsm"].seed) == {0, 1, 2}
+    assert list(t.rollout) == list(range(len(t)))
+
+
+@pytest.mark.parametrize("kind", ["random", "lhs", "sobol"])
+def test_random_designs_are_seeded_and_in_range(kind):
+    d = SweepDesign(
+        axes=(Axis("shock_amplitude", 1.0, 5.0), Axis("theta0", -0.2, 0.2)),
+        kind=kind,
+        n_points=16,
+        controllers=("lqr",),
+        design_seed=3,
+    )
+    a, b = d.points(), d.points()
+    pd.testing.assert_frame_equal(a, b)
+    assert a.shock_amplitude.between(1, 5).all() and a.theta0.between(-0.2, 0.2).all()
+    if kind == "lhs":  # one sample per stratum of each axis
+        strata = np.floor((a.shock_amplitude - 1) / 4 * 16).astype(int)
+        assert sorted(strata) == list(range(16))
+
+
+def test_sweep_row_equals_single_rollout(tmp_path):
+    df = run_sweep(SMALL, tmp_path, quiet=True)
+    row = df[(df.controller == "elm-hnftsm") & (df.seed == 2)].iloc[1]
+    single = metrics.to_dict(
+        ipcjax.simulate(
+            "elm-hnftsm",
+            "nominal",
+            seed=2,
+            T=0.6,
+            cart_mass_scale=row.mass_scale,
+            pole_mass_scale=row.mass_scale,
+        ).metrics
+    )
+    for name in (
+        "rms_x",
+        "rms_theta",
+        "control_energy",
+        "chattering",
+        "max_abs_u",
+        "estimation_rms",
+    ):
+        assert row[name] == single[name], name
+
+
+def test_identical_for_chunk_sizes_1_7_64(tmp_path):
+    tables = [run_sweep(SMALL, tmp_path / str(c), chunk_size=c, quiet=True) for c in (1, 7, 64)]
+    for t in tables[1:]:
+        pd.testing.assert_frame_equal(t, tables[0])
+    assert len(list((tmp_path / "7" / "chunks").glob("*.parquet"))) == 1 + 2  # 4 rows, 12 rows
+
+
+_TWO_DEVICE_SCRIPT = """
+import sys, pandas as pd, jax
+from ipcjax.design import Axis, SweepDesign
+from ipcjax.engine import run_sweep
+assert len(jax.devices()) == 2, jax.devices()
+d = SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=4, log=True),),
+                controllers=("hnftsm", "elm-hnftsm"), seeds=3, T=0.6)
+run_sweep(d, sys.argv[1], chunk_size=5, devices=2, quiet=True)
+"""
+
+
+def test_identical_for_one_and_two_host_devices(tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    out = subprocess.run(
+        [sys.executable, "-c", _TWO_DEVICE_SCRIPT, str(tmp_path / "two")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    two, meta = read_rollouts(tmp_path / "two")
+    assert meta["versions"]["devices"] == 2
+    one = run_sweep(SMALL, tmp_path / "one", chunk_size=5, devices=1, quiet=True)
+    pd.testing.assert_frame_equal(two, one)
+
+
+def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_path):
+    design = {
+        "controllers": ["elm-hnftsm"],
+        "seeds": 40,
+        "T": 1.0,
+        "axes": {"mass_scale": {"values": [1.0, 2.0]}},
+    }
+    cfg = tmp_path / "d.toml"
+    cfg.write_text(
+        'controllers = ["elm-hnftsm"]\nseeds = 40\nT = 1.0\n'
+        "[axes.mass_scale]\nvalues = [1.0, 2.0]\n"
+    )
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ipcjax",
+            "sweep",
+            str(cfg),
+            "--out",
+            str(out),
+            "--chunk-size",
+            "8",
+            "-q",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    chunks = out / "chunks"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(chunks.glob("*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = {p.name for p in chunks.glob("*.parquet")}
+    assert 2 <= len(done_before) < 10, done_before  # 80 rollouts / 8 = 10 chunks
+    assert not (out / "rollouts.parquet").exists()
+
+    recomputed = []
+    resumed = run_sweep(
+        design_from_dict(design),
+        out,
+        chunk_size=8,
+        resume=True,
+        quiet=True,
+        on_chunk=recomputed.append,
+    )
+    assert {f"{c}.parquet" for c in recomputed}.isdisjoint(done_before)
+    assert len(recomputed) + len(done_before) == 10
+    fresh = run_sweep(design_from_dict(design), tmp_path / "fresh", chunk_size=8, quiet=True)
+    pd.testing.assert_frame_equal(resumed, fresh)
+
+
+def test_failures_counted_and_statistics_finite_for_the_rest(tmp_path):
+    d = SweepDesign(
+        axes=(Axis("shock_amplitude", values=(0.0, 2.0, 500.0)),),
+        controllers=("hnftsm",),
+        scenario="shock",
+        T=6.0,
+        seeds=1,
+    )
+    df = run_sweep(d, tmp_path, quiet=True)
+    assert list(df.failed) == [False, False, True]
+    s = summarize(df).iloc[0]
+    assert s.n_failed == 1 and s.n_rollouts == 3
+    assert np.isfinite(s.rms_theta_median)
+    np.testing.assert_allclose(s.rms_theta_median, np.median(df.rms_theta[:2]))
+    lo, hi = wilson_interval(1, 3)
+    assert s.failure_rate_lo == lo and s.failure_rate_hi == hi
+    m = robustness_margin(df, "shock_amplitude", threshold=0.05).iloc[0]
+    assert m.margin == 2.0
+
+
+def test_wilson_interval_hand_computed():
+    np.testing.assert_allclose(wilson_interval(0, 10), (0.0, 0.277533), atol=1e-6)
+    np.testing.assert_allclose(wilson_interval(5, 10), (0.236593, 0.763407), atol=1e-6)
+    np.testing.assert_allclose(wilson_interval(10, 10), (0.722467, 1.0), atol=1e-6)
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_censored_median_and_survival_hand_computed():
+    nan = np.nan
+    assert censored_median([1.0, 2.0, nan]) == 2.0
+    assert censored_median([1.0, 2.0, 3.0, nan]) == 2.5
+    assert np.isnan(censored_median([1.0, nan, nan]))
+    assert np.isnan(censored_median([1.0, 2.0, nan, nan]))  # middle pair not both observed
+    np.testing.assert_allclose(
+        survival_curve([1.0, 2.0, nan, 3.0], np.array([0, 1.5, 2.5, 9])), [1.0, 0.75, 0.5, 0.25]
+    )
+
+
+def test_robustness_margin_walks_up_to_first_failing_value():
+    df = pd.DataFrame(
+        {
+            "controller": "c",
+            "composition": "h",
+            "elm_law": "n/a",
+            "mass_scale": [0.5, 0.5, 1, 1, 2, 2, 4, 4],
+            "failed": [False, False, False, False, True, False, False, False],
+        }
+    )
+    assert robustness_margin(df, "mass_scale", 0.05).margin[0] == 1
+    assert robustness_margin(df, "mass_scale", 0.5).margin[0] == 4
+
+
+def test_bad_config_values_rejected():
+    ok = {"axes": {"mass_scale": {"low": 0.5, "high": 2.0, "num": 3}}}
+    design_from_dict(ok)
+    cases = [
+        ({**ok, "colour": 1}, "unknown key 'colour'"),
+        ({"axes": {"mass_scale": {"low": -1.0, "high": 2.0, "num": 3}}}, "low = -1: must be > 0"),
+        ({"axes": {"mass_scale": {"low": 2.0, "high": 2.0, "num": 3}}}, "empty or reversed"),
+        ({"axes": {"mass_scale": {"low": 3.0, "high": 2.0, "num": 3}}}, "empty or reversed"),
+        ({"axes": {"mass_scale": {"values": []}}}, "must not be empty"),
+        ({**ok, "seeds": 0}, "seeds = 0: must be an integer >= 1"),
+        ({"axes": {"wind": {"values": [1.0]}}}, "axis 'wind': unknown"),
+        ({**ok, "controllers": ["pid"]}, "controller = 'pid'"),
+        ({**ok, "design": "lhs"}, "n_points"),
+        ({"axes": {"mass_scale": {"low": 0.5, "high": 2.0, "num": 0}}}, "num = 0"),
+        ({"axes": {"mass_scale": {"low": 0.5, "high": 2.0, "nmu": 3}}}, "unknown key 'nmu'"),
+    ]
+    for raw, fragment in cases:
+        with pytest.raises(ValueError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+            design_from_dict(raw)
+
+
+@pytest.mark.parametrize(
+    "text,fragment",
+    [
+        ("colour = 1\n[axes.mass_scale]\nvalues = [1.0]\n", "unknown key 'colour'"),
+        ("[axes.mass_scale]\nlow = -2.0\nhigh = 1.0\nnum = 2\n", "low = -2: must be > 0"),
+        ("[axes.mass_scale]\nlow = 1.0\nhigh = 1.0\nnum = 2\n", "empty or reversed"),
+        ("seeds = 0\n[axes.mass_scale]\nvalues = [1.0]\n", "seeds = 0"),
+        ("[axes.mass_scale\nvalues = [1.0]\n", "malformed TOML"),
+    ],
+)
+def test_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path, text, fragment):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "ipcjax", "sweep", str(cfg), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
+    cfg = tmp_path / "d.toml"
+    cfg.write_text(
+        'controllers = ["hnftsm", "lqr"]\nseeds = 2\nT = 0.5\n'
+        "[axes.mass_scale]\nvalues = [1.0, 2.0]\n[axes.theta0]\nvalues = [-0.05, 0.1]\n"
+    )
+    out = tmp_path / "out"
+    r = subprocess.run(
+        [sys.executable, "-m", "ipcjax", "sweep", str(cfg), "--out", str(out), "-q", "--csv"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "Sweep summary: 8 rollouts" in r.stdout
+    df, meta = read_rollouts(out)
+    assert len(df) == 8 and meta["design"]["seeds"] == 2 and "jax" in meta["versions"]
+    assert (out / "rollouts.csv").exists()
+    figures = {p.name for p in (out / "figures").iterdir()}
+    assert "failure_rate_vs_mass_scale.png" in figures and "ecdf_rms_theta.pdf" in figures
+    assert any(name.startswith("heatmap_mass_scale_theta0") for name in figures)
+    summary_before = (out / "summary.csv").read_text()
+    (out / "summary.csv").unlink()
+    r = subprocess.run(
+        [sys.executable, "-m", "ipcjax", "summarize", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert (out / "summary.csv").read_text() == summary_before
+    r = subprocess.run(
+        [sys.executable, "-m", "ipcjax", "summarize", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert json.loads((out / "manifest.json").read_text())["chunk_size"] == 1024
