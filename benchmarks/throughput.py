@@ -18,8 +18,10 @@ import sys
 import time
 
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform"
-                               f"_device_count={os.cpu_count() or 1}").strip()
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform"
+        f"_device_count={os.cpu_count() or 1}"
+    ).strip()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -51,18 +53,23 @@ def throughput(n: int, T: float):
         runner = chunk_runner(config, devices, lanes)
         p, k = pad_to_lanes((P, keys), lanes * len(devices))
         rows.append((f"lanes={lanes}, {len(devices)} device(s)", _time(runner, p, k)))
-    print(f"elm-hnftsm, shock, {n} rollouts x {round(T / 1e-3)} samples, "
-          f"{jax.devices()[0].platform}, {os.cpu_count()} cores")
+    print(
+        f"elm-hnftsm, shock, {n} rollouts x {round(T / 1e-3)} samples, "
+        f"{jax.devices()[0].platform}, {os.cpu_count()} cores"
+    )
     for name, seconds in rows:
         print(f"  {name:34s} {n / seconds:9.1f} rollouts/s  ({seconds:.2f} s)")
 
 
 def _peak_rss_child(n, T):
-    code = (f"import jax, ipcjax; from ipcjax.batch import batch_metrics; "
-            f"c,p=ipcjax.build('elm-hnftsm','shock',T={T}); "
-            f"P=jax.tree.map(lambda x: jax.numpy.broadcast_to(jax.numpy.asarray(x),({n},)+jax.numpy.shape(x)),p); "
-            f"jax.block_until_ready(batch_metrics(c,P,jax.random.split(jax.random.key(0),{n}))); "
-            f"import resource; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    code = (
+        f"import jax, ipcjax; from ipcjax.batch import batch_metrics; "
+        f"c,p=ipcjax.build('elm-hnftsm','shock',T={T}); "
+        f"P=jax.tree.map(lambda x: jax.numpy.broadcast_to(jax.numpy.asarray(x),"
+        f"({n},)+jax.numpy.shape(x)),p); "
+        f"jax.block_until_ready(batch_metrics(c,P,jax.random.split(jax.random.key(0),{n}))); "
+        f"import resource; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
     env = dict(os.environ, XLA_FLAGS="")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     return int(out.stdout.strip().splitlines()[-1]) / 1024
@@ -75,8 +82,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     throughput(args.n, args.T)
     for T in (2.0, 20.0):
-        print(f"  peak RSS, {args.n} rollouts, T = {T:4.0f} s: {_peak_rss_child(args.n, T):7.0f} MiB")
-
+        print(
+            f"  peak RSS, {args.n} rollouts, T = {T:4.0f} s: {_peak_rss_child(args.n, T):7.0f} MiB"
+        )
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 
@@ -52,16 +53,22 @@ def _failure_vs_axis(df, axis, out, written):
         ci = np.array(
             [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
         )
-        (line,) = ax.plot(
+        ax.errorbar(
             per.index,
             rate,
+            yerr=np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate]),
             marker="o",
             ms=3,
-            label=f"{_label(key)} ({int(per['sum'].sum())}/{len(g)} failed)",
+            lw=1.2,
+            elinewidth=0.6,
+            capsize=2,
+            alpha=0.85,
+            label=f"{_label(key)} ({int(per['sum'].sum())}/{len(g)} failed, "
+            f">= {int(per['count'].min())} per point)",
         )
-        ax.fill_between(per.index, ci[:, 0], ci[:, 1], color=line.get_color(), alpha=0.15)
     if axis.endswith("mass_scale"):
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
     ax.set_xlabel(f"{axis} ({UNITS.get(axis, '')})")
     ax.set_ylabel("failure rate (95 % Wilson interval)")
     ax.set_ylim(-0.02, 1.02)
