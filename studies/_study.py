@@ -44,3 +44,24 @@ def run(description: str, name: str, make_design, argv=None) -> int:
         f"wrote {args.out}/ (rollouts.parquet, summary.csv/.md, figures/)"
     )
     return 0
+
+
+def run_variants(description: str, name: str, variants, make_design, argv=None) -> int:
+    """Run ``make_design(variant, full, args)`` for each variant into ``OUT/variant``
+    (``OUT`` from ``--out``, default ``results/name``); stops at the first failing one."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parent = f"results/{name}"
+    if "--out" in argv and argv.index("--out") + 1 < len(argv):
+        i = argv.index("--out")
+        parent = argv[i + 1]
+        argv = argv[:i] + argv[i + 2 :]
+    for variant in variants:
+        status = run(
+            description,
+            f"{name}/{variant}",
+            lambda full, args, v=variant: make_design(v, full, args),
+            argv + ["--out", f"{parent}/{variant}"],
+        )
+        if status:
+            return status
+    return 0

@@ -8,17 +8,15 @@ Writes results/disturbance_sweep/shock/ and results/disturbance_sweep/periodic/.
 
 import sys
 
-from _study import run
+from _study import run_variants
 
 from ipcjax.controllers import CONTROLLERS
 from ipcjax.design import Axis, SweepDesign
 
-KIND = {"which": "shock"}
 
-
-def design(full: bool, args) -> SweepDesign:
+def design(which: str, full: bool, args) -> SweepDesign:
     n = 12 if full else 6
-    if KIND["which"] == "shock":
+    if which == "shock":
         axes = (Axis("shock_amplitude", 0.0, 30.0, num=n), Axis("shock_onset", 1.0, 8.0, num=n))
     else:
         axes = (
@@ -29,19 +27,12 @@ def design(full: bool, args) -> SweepDesign:
         axes=axes,
         controllers=tuple(CONTROLLERS),
         seeds=64 if full else 4,
-        scenario=KIND["which"],
+        scenario=which,
         T=10.0,
     )
 
 
 if __name__ == "__main__":
-    status = 0
-    argv = sys.argv[1:]
-    out = "results/disturbance_sweep"
-    for which in ("shock", "periodic"):
-        KIND["which"] = which
-        extra = [] if "--out" in argv else ["--out", f"{out}/{which}"]
-        status = status or run(
-            __doc__.splitlines()[0], f"disturbance_sweep/{which}", design, argv + extra
-        )
-    sys.exit(status)
+    sys.exit(
+        run_variants(__doc__.splitlines()[0], "disturbance_sweep", ("shock", "periodic"), design)
+    )
