@@ -27,8 +27,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import ipcjax  # noqa: E402
-from ipcjax.batch import pad_to_lanes  # noqa: E402
-from ipcjax.engine import chunk_runner  # noqa: E402
+from ipcjax.sim.batch import pad_to_lanes  # noqa: E402
+from ipcjax.sweep.engine import chunk_runner  # noqa: E402
 
 
 def _batch(params, n):
@@ -63,7 +63,7 @@ def throughput(n: int, T: float):
 
 def _peak_rss_child(n, T):
     code = (
-        f"import jax, ipcjax; from ipcjax.batch import batch_metrics; "
+        f"import jax, ipcjax; from ipcjax.sim.batch import batch_metrics; "
         f"c,p=ipcjax.build('elm-hnftsm','shock',T={T}); "
         f"P=jax.tree.map(lambda x: jax.numpy.broadcast_to(jax.numpy.asarray(x),"
         f"({n},)+jax.numpy.shape(x)),p); "

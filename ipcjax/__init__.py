@@ -2,54 +2,69 @@
 
 Importing the package enables 64-bit floats in JAX (``jax_enable_x64``): the simulator
 runs in float64 by default and in float32 on request (``SimConfig(dtype="float32")``).
+
+The layout follows the model specification (``docs/model.md``):
+
+- :mod:`ipcjax.model` -- plant (§1), integration and failure (§2), scenarios (§7);
+- :mod:`ipcjax.control` -- surfaces (§3), composition (§4), ELM (§5), the registry (§6);
+- :mod:`ipcjax.sim` -- the rollout (§2) and its metrics (§8);
+- :mod:`ipcjax.space` -- every traced number by name;
+- :mod:`ipcjax.sweep` -- Monte Carlo designs, the sharded engine, statistics, reports;
+- :mod:`ipcjax.figures`, :mod:`ipcjax.cli`.
 """
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from ipcjax import elm, metrics  # noqa: E402
+from ipcjax import space  # noqa: E402
 from ipcjax.api import build, jit_rollout, simulate  # noqa: E402
-from ipcjax.controllers import CONTROLLERS, ControllerSpec, control  # noqa: E402
-from ipcjax.gains import Gains  # noqa: E402
-from ipcjax.lqr import lqr_gain  # noqa: E402
-from ipcjax.metrics import METRIC_NAMES, Metrics  # noqa: E402
-from ipcjax.plant import PlantParams, accelerations, affine_terms, vector_field  # noqa: E402
-from ipcjax.powers import abs_power, signed_power  # noqa: E402
-from ipcjax.scenarios import SCENARIOS, Scenario, disturbance, scenario  # noqa: E402
-from ipcjax.simulate import RolloutResult, SimConfig, SimParams, Trajectory, rollout  # noqa: E402
-from ipcjax.surfaces import equivalent_control, surface  # noqa: E402
+from ipcjax.control import (  # noqa: E402
+    CONTROLLERS,
+    ControlInfo,
+    Controller,
+    ControllerSpec,
+    Model,
+    Option,
+    register,
+    registered,
+    unregister,
+)
+from ipcjax.model import SCENARIOS, PlantParams, Scenario  # noqa: E402
+from ipcjax.sim import (  # noqa: E402
+    METRIC_NAMES,
+    Metrics,
+    RolloutResult,
+    SimConfig,
+    SimParams,
+    Trajectory,
+    rollout,
+)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "CONTROLLERS",
     "METRIC_NAMES",
     "SCENARIOS",
+    "ControlInfo",
+    "Controller",
     "ControllerSpec",
-    "Gains",
     "Metrics",
+    "Model",
+    "Option",
     "PlantParams",
     "RolloutResult",
     "Scenario",
     "SimConfig",
     "SimParams",
     "Trajectory",
-    "abs_power",
-    "accelerations",
-    "affine_terms",
     "build",
-    "control",
-    "disturbance",
-    "elm",
-    "equivalent_control",
     "jit_rollout",
-    "lqr_gain",
-    "metrics",
+    "register",
+    "registered",
     "rollout",
-    "scenario",
-    "signed_power",
     "simulate",
-    "surface",
-    "vector_field",
+    "space",
+    "unregister",
 ]

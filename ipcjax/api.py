@@ -1,7 +1,7 @@
 """One-call front door: build a validated configuration and run one rollout.
 
 ``simulate("elm-hnftsm", "shock")`` is what the command line and the studies call; code
-that sweeps or differentiates uses :func:`build` and :func:`ipcjax.simulate.rollout`
+that sweeps or differentiates uses :func:`build` and :func:`ipcjax.sim.rollout`
 directly, so that nothing is re-traced per parameter value.
 """
 
@@ -9,37 +9,39 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Mapping
 
 import jax
 
-from ipcjax.batch import single_metrics
-from ipcjax.controllers import ControllerSpec
-from ipcjax.gains import Gains
-from ipcjax.plant import PlantParams
-from ipcjax.scenarios import scenario as named_scenario
-from ipcjax.simulate import RolloutResult, SimConfig, SimParams, n_steps_for, rollout
+from ipcjax import space
+from ipcjax.control.registry import ControllerSpec, entry
+from ipcjax.model.failure import Limits
+from ipcjax.model.plant import PlantParams
+from ipcjax.model.scenarios import scenario as named_scenario
+from ipcjax.sim.batch import single_metrics
+from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
+from ipcjax.sim.rollout import RolloutResult, rollout
 
-__all__ = ["build", "simulate", "jit_rollout"]
+__all__ = ["build", "simulate", "evaluate", "jit_rollout"]
+
+_SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(named_scenario("nominal")))
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def jit_rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
-    """:func:`ipcjax.simulate.rollout`, compiled once per :class:`SimConfig`."""
+    """:func:`ipcjax.sim.rollout`, compiled once per :class:`SimConfig`."""
     return rollout(config, params, key)
 
 
 def build(
-    controller: str = "elm-hnftsm",
+    controller: str | ControllerSpec = "elm-hnftsm",
     scenario: str = "nominal",
     *,
-    composition: str = "hierarchical",
-    elm_law: str = "lyapunov",
-    switching: str = "sat",
-    n_hidden: int = 20,
     T: float = 10.0,
     dt: float = 1e-3,
-    gains: Gains | None = None,
+    gains=None,
     plant: PlantParams | None = None,
+    values: Mapping[str, float] | None = None,
     integrator: str = "rk4",
     substeps: int = 1,
     disturbance_channel: str = "force",
@@ -48,11 +50,40 @@ def build(
     record: bool = False,
     theta_fail: float = 1.0,
     x_fail: float = float("inf"),
-    **scenario_overrides,
+    **overrides,
 ) -> tuple[SimConfig, SimParams]:
-    """Validated ``(SimConfig, SimParams)``; any :class:`~ipcjax.scenarios.Scenario` field
-    (``cart_mass_scale=2.0``, ``shock_amplitude=12.0`` ...) can be overridden by keyword."""
-    spec = ControllerSpec(controller, composition, elm_law, switching, n_hidden)
+    """Validated ``(SimConfig, SimParams)``.
+
+    Args:
+        controller: a registered name, or a :class:`ControllerSpec`.
+        scenario: a preset of SPEC §7.
+        T, dt: horizon and sample time, s.
+        gains: the controller's gains pytree (default: its family's Table 2 values).
+        plant: nominal plant (default Table 1).
+        values: any named parameters, ``{"gains.k1": 12.0, "plant.L": 0.2}`` (see
+            :mod:`ipcjax.space`), applied last.
+        integrator, substeps, disturbance_channel, controller_knows_plant, dtype, record:
+            structure, see :class:`SimConfig`.
+        theta_fail, x_fail: failure limits.
+        **overrides: the controller's static options (``composition="paper"``,
+            ``elm_law=...``, ``switching=...``, ``n_hidden=...``) and scenario fields or
+            ``mass_scale`` by keyword (``cart_mass_scale=2.0``, ``shock_amplitude=12.0``).
+    """
+    if isinstance(controller, ControllerSpec):
+        spec = controller
+    else:
+        options = {k: overrides.pop(k) for k in list(overrides) if k in entry(controller).options}
+        spec = ControllerSpec(controller, **options)
+    named = {}
+    for key in list(overrides):
+        if key in _SCENARIO_FIELDS or key == "mass_scale":
+            named[key] = overrides.pop(key)
+    if overrides:
+        key = sorted(overrides)[0]
+        raise ValueError(
+            f"{key} = {overrides[key]!r}: not an option of controller {spec.name} "
+            f"(options: {', '.join(spec.entry.options) or 'none'}) nor a scenario field"
+        )
     config = SimConfig(
         controller=spec,
         n_steps=n_steps_for(T, dt),
@@ -64,28 +95,38 @@ def build(
         record=record,
     )
     params = SimParams(
+        gains=gains if gains is not None else spec.entry.gains(),
         plant=plant if plant is not None else PlantParams(),
-        gains=gains if gains is not None else Gains(),
-        scenario=named_scenario(scenario, **scenario_overrides),
+        scenario=named_scenario(scenario),
         dt=dt,
-        theta_fail=theta_fail,
-        x_fail=x_fail,
+        limits=Limits(theta_fail=theta_fail, x_fail=x_fail),
     )
+    params = space.update(params, {**named, **(values or {})})
     return config, params
 
 
 def simulate(
-    controller: str = "elm-hnftsm", scenario: str = "nominal", *, seed: int = 0, **kwargs
+    controller: str | ControllerSpec = "elm-hnftsm",
+    scenario: str = "nominal",
+    *,
+    seed: int = 0,
+    **kwargs,
 ) -> RolloutResult:
-    """Run one rollout; ``seed`` draws the ELM features (``jax.random.key(seed)``).
+    """Run one rollout; ``seed`` draws the controller's random features (the ELM's,
+    ``jax.random.key(seed)``). Keywords as :func:`build`.
 
     With ``record=True`` the trajectory comes from the scalar program, whose numbers can
-    differ from the returned metrics' in the last bits (see :mod:`ipcjax.batch`).
+    differ from the returned metrics' in the last bits (see :mod:`ipcjax.sim.batch`).
     """
     config, params = build(controller, scenario, **kwargs)
-    key = jax.random.key(seed)
-    # The metrics are computed as a sweep computes them (lane blocks, ipcjax.batch), so a
-    # single rollout and the same rollout inside a sweep agree to the last bit.
+    return evaluate(config, params, jax.random.key(seed))
+
+
+def evaluate(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
+    """One rollout of a built configuration, its metrics computed exactly as a sweep's
+    (and its trajectory too if ``config.record``)."""
+    # The metrics are computed as a sweep computes them (lane blocks, ipcjax.sim.batch), so
+    # a single rollout and the same rollout inside a sweep agree to the last bit.
     metrics = single_metrics(dataclasses.replace(config, record=False), params, key)
     trajectory = jit_rollout(config, params, key).trajectory if config.record else None
     return RolloutResult(metrics, trajectory)

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ipcjax.stats import robustness_margin, summarize, worst_rollouts
-from ipcjax.sweep_plots import write_figures
+from ipcjax.control.registry import spec_label
+from ipcjax.figures.sweep import write_figures
+from ipcjax.sweep.stats import robustness_margin, structure_keys, summarize, worst_rollouts
 
 __all__ = ["write_report"]
 
@@ -42,14 +43,19 @@ def write_report(df: pd.DataFrame, meta: dict, out: str | Path, figures: bool = 
         "rate with a 95 % Wilson interval; settling time of the angle (band 0.005 rad) "
         "with unsettled rollouts censored.",
         "",
-        "| controller | composition | ELM law | rollouts | failed | failure rate [95 % CI] "
+        "| controller | rollouts | failed | failure rate [95 % CI] "
         "| angle RMS median [IQR] (rad) | position RMS median (m) | control energy "
         "median (N^2 s) | not settled | settling median (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    keys = structure_keys(df)
+
+    def name(r) -> str:
+        return spec_label(r["controller"], {k: r[k] for k in keys[1:]})
+
     for _, r in summary.iterrows():
         lines.append(
-            f"| {r.controller} | {r.composition} | {r.elm_law} | {r.n_rollouts} | "
+            f"| {name(r)} | {r.n_rollouts} | "
             f"{r.n_failed} | {r.failure_rate:.3f} [{r.failure_rate_lo:.3f}, "
             f"{r.failure_rate_hi:.3f}] | {_fmt(r.rms_theta_median)} [{_fmt(r.rms_theta_q25)}, "
             f"{_fmt(r.rms_theta_q75)}] | {_fmt(r.rms_x_median)} | "
@@ -61,14 +67,11 @@ def write_report(df: pd.DataFrame, meta: dict, out: str | Path, figures: bool = 
         "Robustness margin: the largest tested value up to which the failure rate "
         "stays <= 5 % (walking up from the smallest tested value).",
         "",
-        "| controller | composition | ELM law | axis | margin | largest tested |",
-        "|---|---|---|---|---|---|",
+        "| controller | axis | margin | largest tested |",
+        "|---|---|---|---|",
     ]
     for _, r in margins.iterrows():
-        lines.append(
-            f"| {r.controller} | {r.composition} | {r.elm_law} | {r.axis} | "
-            f"{_fmt(r.margin)} | {_fmt(r.tested_max)} |"
-        )
+        lines.append(f"| {name(r)} | {r.axis} | {_fmt(r.margin)} | {_fmt(r.tested_max)} |")
     text = "\n".join(lines) + "\n"
     (out / "summary.md").write_text(text)
     if figures:

@@ -24,8 +24,8 @@ def run(description: str, name: str, make_design, argv=None) -> int:
     parser.add_argument("--resume", action="store_true", help="keep finished chunks")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
-    from ipcjax.engine import read_rollouts, run_sweep
     from ipcjax.report import write_report
+    from ipcjax.sweep.engine import read_rollouts, run_sweep
 
     try:
         design = make_design(args.full, args)

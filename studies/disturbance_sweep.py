@@ -10,8 +10,8 @@ import sys
 
 from _study import run_variants
 
-from ipcjax.controllers import CONTROLLERS
-from ipcjax.design import Axis, SweepDesign
+from ipcjax.control import CONTROLLERS
+from ipcjax.sweep.design import Axis, SweepDesign
 
 
 def design(which: str, full: bool, args) -> SweepDesign:

@@ -13,8 +13,8 @@ import sys
 
 from _study import run
 
-from ipcjax.controllers import CONTROLLERS
-from ipcjax.design import Axis, SweepDesign
+from ipcjax.control import CONTROLLERS
+from ipcjax.sweep.design import Axis, SweepDesign
 
 
 def design(full: bool, args) -> SweepDesign:

@@ -10,7 +10,7 @@ import sys
 
 from _study import run_variants
 
-from ipcjax.design import Axis, SweepDesign
+from ipcjax.sweep.design import Axis, SweepDesign
 
 
 def design(scenario: str, full: bool, args) -> SweepDesign:

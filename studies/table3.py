@@ -21,17 +21,24 @@ import numpy as np
 import pandas as pd
 
 import ipcjax
-from ipcjax import metrics
-from ipcjax.batch import batch_metrics
+from ipcjax.control import entry
 from ipcjax.paper import REPRODUCTION_TOLERANCE, TABLE3
+from ipcjax.sim import batch_metrics, metrics
 
 PAPER_CONTROLLERS = ("hsmc", "hntsm", "elm-hntsm", "hnftsm", "elm-hnftsm")
 SCENARIO_NAMES = ("nominal", "uncertainty", "shock", "periodic")
 
 
+def _options(composition, elm_law):
+    options = {"composition": composition}
+    if elm_law is not None:
+        options["elm_law"] = elm_law
+    return options
+
+
 def run_cell(controller, scenario, composition, elm_law, seeds):
-    config, params = ipcjax.build(controller, scenario, composition=composition, elm_law=elm_law)
-    n = seeds if config.controller.uses_elm else 1
+    config, params = ipcjax.build(controller, scenario, **_options(composition, elm_law))
+    n = seeds if config.controller.uses_key else 1
     batch = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
     keys = jax.vmap(jax.random.key)(jnp.arange(n))
     m = batch_metrics(config, batch, keys)
@@ -40,7 +47,7 @@ def run_cell(controller, scenario, composition, elm_law, seeds):
         "controller": controller,
         "scenario": scenario,
         "composition": composition,
-        "elm_law": elm_law if config.controller.uses_elm else "n/a",
+        "elm_law": elm_law,
         "n_rollouts": n,
         "n_failed": int(failed.sum()),
     }
@@ -62,13 +69,13 @@ def table(seeds: int) -> pd.DataFrame:
     rows = []
     for composition in ("hierarchical", "paper"):
         for controller in PAPER_CONTROLLERS:
-            uses_elm = ipcjax.ControllerSpec(controller).uses_elm
-            for elm_law in ("lyapunov", "paper") if uses_elm else ("lyapunov",):
+            has_elm = "elm_law" in entry(controller).options
+            for elm_law in ("lyapunov", "paper") if has_elm else (None,):
                 for scenario in SCENARIO_NAMES:
                     rows.append(run_cell(controller, scenario, composition, elm_law, seeds))
                     r = rows[-1]
                     print(
-                        f"  {composition:12s} {controller:10s} {r['elm_law']:8s} "
+                        f"  {composition:12s} {controller:10s} {r['elm_law'] or '':8s} "
                         f"{scenario:11s} failed {r['n_failed']}/{r['n_rollouts']}",
                         flush=True,
                     )
@@ -100,7 +107,7 @@ def markdown(df: pd.DataFrame, seeds: int) -> str:
     ]
     for _, r in df.iterrows():
         lines.append(
-            f"| {r.composition} | {r.controller} | {r.elm_law} | {r.scenario} | "
+            f"| {r.composition} | {r.controller} | {r.elm_law or '-'} | {r.scenario} | "
             f"{r.n_failed}/{r.n_rollouts} | {_cell(r, 'rms_x')} | {r.paper_rms_x:.4f} | "
             f"{'yes' if r.rms_x_reproduced else 'no'} | {_cell(r, 'rms_theta')} | "
             f"{r.paper_rms_theta:.4f} | {'yes' if r.rms_theta_reproduced else 'no'} |"
@@ -133,14 +140,14 @@ FIGURES = {
 def figures(out: Path, composition: str = "hierarchical", elm_law: str = "lyapunov"):
     import matplotlib.pyplot as plt
 
-    from ipcjax.plots import panel_figure
+    from ipcjax.figures.response import panel_figure
 
     runs = {}
     for scenario in SCENARIO_NAMES:
         for controller in PAPER_CONTROLLERS:
-            r = ipcjax.simulate(
-                controller, scenario, composition=composition, elm_law=elm_law, record=True, seed=0
-            )
+            has_elm = "elm_law" in entry(controller).options
+            options = _options(composition, elm_law if has_elm else None)
+            r = ipcjax.simulate(controller, scenario, record=True, seed=0, **options)
             m = metrics.to_dict(r.metrics)
             runs[(scenario, controller)] = (r.trajectory, m["failed"], m["failure_time"] or np.inf)
     for number, (scenario, panels, what) in FIGURES.items():
@@ -148,7 +155,7 @@ def figures(out: Path, composition: str = "hierarchical", elm_law: str = "lyapun
         chosen = {
             c: runs[(scenario, c)]
             for c in PAPER_CONTROLLERS
-            if not elm_only or ipcjax.ControllerSpec(c).uses_elm
+            if not elm_only or "elm_law" in entry(c).options
         }
         title = (
             f"Fig. {number} equivalent: {what}, scenario '{scenario}'\n"
@@ -163,6 +170,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--seeds", type=int, default=200, help="ELM seeds per cell (>= 1)")
     parser.add_argument("--out", default="results/table3")
+    parser.add_argument("--no-figures", action="store_true", help="the table only")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         print(f"table3: error: --seeds = {args.seeds}: must be >= 1", file=sys.stderr)
@@ -173,9 +181,11 @@ def main(argv=None) -> int:
     df.to_csv(out / "table3.csv", index=False)
     text = markdown(df, args.seeds)
     (out / "table3.md").write_text(text)
-    figures(out)
+    if not args.no_figures:
+        figures(out)
     print(text)
-    print(f"wrote {out}/table3.csv, table3.md and {len(FIGURES)} figures")
+    shown = "" if args.no_figures else f" and {len(FIGURES)} figures"
+    print(f"wrote {out}/table3.csv, table3.md{shown}")
     return 0
 
 

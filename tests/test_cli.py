@@ -50,8 +50,19 @@ def test_simulate_table_and_plot(tmp_path):
         (["--dt", "0"], "dt = 0: must be > 0"),
         (["--dt", "-0.001"], "dt = -0.001"),
         (["--T", "0.0001"], "T = 0.0001: must be >= dt"),
-        (["--mass-scale", "-2"], "cart_mass_scale = -2: must be > 0"),
-        (["--phi", "0"], "phi = 0: must be > 0"),
+        (["--mass-scale", "-2"], "--mass-scale = -2: must be > 0"),
+        (["--cart-mass-scale", "0"], "--cart-mass-scale = 0: must be > 0"),
+        (["--phi", "0"], "--phi = 0: must be > 0"),
+        (["--set", "gains.k1=-3"], "--set gains.k1 = -3: must be > 0"),
+        (["--set", "gains.k1"], "must be NAME=VALUE"),
+        (["--set", "gains.k1=abc"], "'abc' is not a number"),
+        (["--set", "plant.L=0"], "--set plant.L = 0: must be > 0 m"),
+        (["--set", "gains.zeta1=2.0"], "--set gains.zeta1 = 2: must be in (1, 2)"),
+        (["--set", "gains.Lambda2=1.1"], "gains.Lambda2 = 1.1: must be > gains.zeta2 = 1.15"),
+        (["--set", "gains.q_x=1"], "gains.q_x: controller elm-hnftsm has no such gain"),
+        (["--set", "theta=0.1"], "did you mean 'theta0'?"),
+        (["--controller", "lqr", "--composition", "paper"], "--composition paper: controller lqr"),
+        (["--controller", "hsmc", "--elm-law", "paper"], "--elm-law paper: controller hsmc"),
         (["--scenario", "storm"], "invalid choice: 'storm'"),
         (["--theta0", "abc"], "'abc' is not a number"),
     ],
@@ -62,3 +73,38 @@ def test_bad_input_exits_2_with_one_line(args, fragment):
     assert "Traceback" not in out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0], out.stderr
+
+
+def test_set_changes_the_rollout_like_the_convenience_flag():
+    a = run("simulate", "--controller", "hnftsm", "--T", "1", "--json", "--mass-scale", "2")
+    b = run("simulate", "--controller", "hnftsm", "--T", "1", "--json", "--set", "mass_scale=2")
+    c = run("simulate", "--controller", "hnftsm", "--T", "1", "--json")
+    assert a.returncode == b.returncode == c.returncode == 0, a.stderr + b.stderr + c.stderr
+    assert json.loads(a.stdout) == json.loads(b.stdout) != json.loads(c.stdout)
+    d = run("simulate", "--controller", "hnftsm", "--T", "1", "--set", "gains.k1=25")
+    assert d.returncode == 0 and "set gains.k1=25" in d.stdout.splitlines()[0]
+
+
+def test_params_lists_every_traced_number_with_unit_default_and_range():
+    import ipcjax
+    from ipcjax import space
+
+    out = run("params", "--json")
+    assert out.returncode == 0, out.stderr
+    rows = json.loads(out.stdout)
+    listed = {(r["controller"], r["name"]) for r in rows}
+    for c in ipcjax.CONTROLLERS:
+        config, params = ipcjax.build(c)
+        leaves = len(__import__("jax").tree_util.tree_leaves(params))
+        names = space.names(c)
+        # every leaf of SimParams has exactly one (non-derived) name ...
+        assert leaves == sum(1 for i in names.values() if not i.sets)
+        for name, i in names.items():
+            assert ((c if i.group == "gains" else None), name) in listed
+            if not i.sets:  # ... and the name reaches that leaf
+                assert float(space.get(params, name)) == i.default
+    k1 = next(r for r in rows if r["name"] == "gains.k1" and r["controller"] == "hnftsm")
+    assert k1["unit"] == "m/s^2" and k1["default"] == 10.0 and k1["allowed"].startswith("> 0")
+    table = run("params", "--controller", "lqr")
+    assert table.returncode == 0 and "gains.q_theta" in table.stdout
+    assert not any(line.strip().startswith("gains.k1 ") for line in table.stdout.splitlines())

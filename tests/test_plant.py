@@ -4,23 +4,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numpy_model import numpy_rhs
 from scipy.integrate import solve_ivp
 
-from ipcjax import PlantParams, affine_terms, vector_field
-from ipcjax.controllers import ControllerSpec
-from ipcjax.plant import energy
-from ipcjax.simulate import SimConfig, _integrate
+from ipcjax.model import PlantParams, affine_terms, energy, integrate, vector_field
 
 P = PlantParams()
-
-
-def numpy_rhs(state, u, d, m=0.14, M=1.0, L=0.125, g=9.8):
-    """Eq. (1) solved directly with a 2x2 linear solve (independent of affine_terms)."""
-    x, xd, th, thd = state
-    mass = np.array([[M + m, m * L * np.cos(th)], [m * L * np.cos(th), m * L**2]])
-    rhs = np.array([u + d + m * L * thd**2 * np.sin(th), m * g * L * np.sin(th)])
-    xdd, thdd = np.linalg.solve(mass, rhs)
-    return np.array([xd, xdd, thd, thdd])
 
 
 def test_affine_terms_match_mass_matrix_inverse():
@@ -45,8 +34,7 @@ def test_cart_channel_drops_disturbance_from_pendulum_row():
 
 
 def _rk4_trajectory(u_seq, d, dt, x0, substeps=1, integrator="rk4"):
-    config = SimConfig(controller=ControllerSpec("hsmc"), substeps=substeps, integrator=integrator)
-    step = jax.jit(lambda x, u: _integrate(config, P, x, u, d, dt))
+    step = jax.jit(lambda x, u: integrate(P, x, u, d, dt, method=integrator, substeps=substeps))
     xs = [x0]
     for u in u_seq:
         xs.append(step(xs[-1], u))
@@ -110,5 +98,5 @@ def test_mirror_symmetry():
 
 @pytest.mark.parametrize("field,value", [("m", 0.0), ("M", -1.0), ("L", -0.1), ("g", 0.0)])
 def test_nonpositive_plant_parameter_rejected(field, value):
-    with pytest.raises(ValueError, match=rf"{field} = .*must be > 0"):
+    with pytest.raises(ValueError, match=rf"plant.{field} = .*must be > 0"):
         PlantParams(**{field: value})

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ipcjax import abs_power, signed_power
+from ipcjax.control.powers import abs_power, signed_power
 
 
 @pytest.mark.parametrize("p", [0.05, 0.85, 0.95, 1.0, 1.05, 1.15, 2.0, 10.0])

@@ -1,4 +1,4 @@
-"""The closed loop: batching, precision, failure containment, gradients, online metrics."""
+"""The closed loop: batching, precision, failure containment, options, gradients, metrics."""
 
 import dataclasses
 
@@ -8,24 +8,22 @@ import numpy as np
 import pytest
 
 import ipcjax
-from ipcjax import Gains, PlantParams, build, jit_rollout, metrics, rollout
-from ipcjax.batch import batch_metrics, single_metrics
+from ipcjax import build, jit_rollout, rollout, space
+from ipcjax.control import entry
+from ipcjax.model import FAILURE_REASONS, PlantParams
+from ipcjax.sim import batch_metrics, metrics, single_metrics
 
 
 def _short(controller="elm-hnftsm", scenario="nominal", T=2.0, **kw):
     return build(controller, scenario, T=T, **kw)
 
 
+def _batch(params, n):
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
+
+
 def _mass_batch(params, scales):
-    batch = jax.tree.map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (len(scales),) + jnp.shape(x)), params
-    )
-    return dataclasses.replace(
-        batch,
-        scenario=dataclasses.replace(
-            batch.scenario, cart_mass_scale=scales, pole_mass_scale=scales
-        ),
-    )
+    return space.set(_batch(params, len(scales)), "mass_scale", scales)
 
 
 def _assert_same(a, b, index=None):
@@ -34,32 +32,41 @@ def _assert_same(a, b, index=None):
         np.testing.assert_array_equal(x, np.asarray(y), err_msg=name)
 
 
-def test_batch_reproduces_single_rollouts_exactly():
-    """ipcjax.batch: a rollout's metrics do not depend on the batch it ran in."""
+def _m(controller, scenario, **kw):
+    return metrics.to_dict(ipcjax.simulate(controller, scenario, **kw).metrics)
+
+
+SCALES = jnp.array([0.5, 1.0, 2.5, 4.0, 0.3, 3.0, 1.5, 2.0, 0.8, 1.2, 3.5])
+
+
+def test_a_rollouts_numbers_do_not_depend_on_its_batch():
+    """ipcjax.sim.batch: the same rollout alone and in a batch of 11, bit for bit."""
     config, params = _short(T=1.0)
-    scales = jnp.array([0.5, 1.0, 2.5, 4.0, 0.3, 3.0, 1.5, 2.0, 0.8, 1.2, 3.5])
-    keys = jax.random.split(jax.random.key(0), len(scales))
-    batch = batch_metrics(config, _mass_batch(params, scales), keys)
-    for i in range(len(scales)):
-        p = jax.tree.map(lambda x, i=i: x[i], _mass_batch(params, scales))
+    keys = jax.random.split(jax.random.key(0), len(SCALES))
+    batch = batch_metrics(config, _mass_batch(params, SCALES), keys)
+    for i in range(len(SCALES)):
+        p = jax.tree.map(lambda x, i=i: x[i], _mass_batch(params, SCALES))
         _assert_same(batch, single_metrics(config, p, keys[i]), i)
 
 
-def test_plain_vmap_matches_scalar_program_to_rounding():
-    # Without lane blocks, XLA compiles the batched and the scalar program differently;
-    # they agree to rounding, not bit for bit (the reason ipcjax.batch exists).
-    config, params = _short(T=1.0)
-    scales = jnp.array([0.5, 1.0, 2.5, 4.0])
-    keys = jax.random.split(jax.random.key(0), 4)
-    plain = jax.jit(jax.vmap(lambda p, k: rollout(config, p, k).metrics))(
-        _mass_batch(params, scales), keys
-    )
-    for i in range(4):
-        p = jax.tree.map(lambda x, i=i: x[i], _mass_batch(params, scales))
-        single = jit_rollout(config, p, keys[i]).metrics
-        for name in ("rms_x", "rms_theta", "control_energy", "max_abs_u"):
+@pytest.mark.parametrize("controller", ["hnftsm", "elm-hnftsm", "lqr"])
+def test_lane_blocks_agree_with_an_independent_jit_rollout(controller):
+    """The lane-block program against the plain scalar program, compiled on its own:
+    the same rollout to rounding (XLA compiles the two differently)."""
+    config, params = _short(controller, T=1.0)
+    keys = jax.random.split(jax.random.key(0), len(SCALES))
+    batch = batch_metrics(config, _mass_batch(params, SCALES), keys)
+    scalar = jax.jit(lambda p, k: rollout(config, p, k).metrics)
+    for i in range(len(SCALES)):
+        p = jax.tree.map(lambda x, i=i: x[i], _mass_batch(params, SCALES))
+        single = scalar(p, keys[i])
+        assert bool(batch.failed[i]) == bool(single.failed)
+        for name in ("rms_x", "rms_theta", "control_energy", "max_abs_u", "max_abs_theta"):
             np.testing.assert_allclose(
-                np.asarray(getattr(plain, name))[i], getattr(single, name), rtol=1e-10, err_msg=name
+                np.asarray(getattr(batch, name))[i],
+                getattr(single, name),
+                rtol=1e-9,
+                err_msg=name,
             )
 
 
@@ -94,29 +101,14 @@ def test_float32_agrees_with_float64(controller):
 def test_failure_is_flagged_with_time_and_neighbours_unaffected():
     config, params = _short("hnftsm", T=3.0, shock_onset=1.0, shock_duration=0.5)
     amplitudes = jnp.array([1.0, 1000.0, 1.0])  # the middle one loses the pendulum
-    batch_params = jax.tree.map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (3,) + jnp.shape(x)), params
-    )
-    batch_params = dataclasses.replace(
-        batch_params,
-        scenario=dataclasses.replace(batch_params.scenario, shock_amplitude=amplitudes),
-    )
+    batch_params = space.set(_batch(params, 3), "shock_amplitude", amplitudes)
     keys = jnp.stack([jax.random.key(0)] * 3)
     batch = batch_metrics(config, batch_params, keys)
-    single = single_metrics(
-        config,
-        dataclasses.replace(
-            params, scenario=dataclasses.replace(params.scenario, shock_amplitude=1.0)
-        ),
-        jax.random.key(0),
-    )
+    single = single_metrics(config, space.set(params, "shock_amplitude", 1.0), jax.random.key(0))
     assert list(np.asarray(batch.failed)) == [False, True, False]
     t_fail = float(batch.failure_time[1])
     assert 1.0 < t_fail < 1.5
-    assert metrics.FAILURE_REASONS[int(batch.failure_reason[1])] in (
-        "angle limit",
-        "non-finite state",
-    )
+    assert FAILURE_REASONS[int(batch.failure_reason[1])] in ("angle limit", "non-finite state")
     assert np.isnan(batch.settling_time_theta[1])
     assert np.isnan(batch.failure_time[0])
     _assert_same(batch, single, 0)
@@ -126,14 +118,76 @@ def test_failure_is_flagged_with_time_and_neighbours_unaffected():
 
 
 def test_non_finite_state_is_contained():
-    # An absurd plant mass makes the state blow up to inf/nan within a sample.
-    config, params = _short("hsmc", T=0.5)
-    params = dataclasses.replace(params, theta_fail=1e300)
+    # An absurd plant length makes the state blow up to inf/nan within a sample.
+    config, params = _short("hsmc", T=0.5, theta_fail=1e300)
     params = dataclasses.replace(params, plant=PlantParams(L=1e-300))
     result = jit_rollout(config, params, jax.random.key(0)).metrics
     assert bool(result.failed)
-    assert metrics.FAILURE_REASONS[int(result.failure_reason)] == "non-finite state"
+    assert FAILURE_REASONS[int(result.failure_reason)] == "non-finite state"
     assert np.isfinite(float(result.rms_theta))
+
+
+@pytest.mark.parametrize("scenario", ["nominal", "uncertainty", "shock", "periodic"])
+@pytest.mark.parametrize("controller", ["hsmc", "hntsm", "hnftsm"])
+def test_printed_composition_loses_the_pendulum(controller, scenario):
+    """SPEC §4: eqs. (27)-(29), (34) as printed lose the pendulum (in 0.17-0.26 s here)."""
+    m = _m(controller, scenario, composition="paper", T=1.0)
+    assert m["failed"] and m["failure_reason"] == "angle limit"
+    assert m["failure_time"] < 0.3
+    assert not _m(controller, "nominal", T=1.0)["failed"]  # the default law does not
+
+
+@pytest.mark.parametrize("composition", ["hierarchical", "paper"])
+@pytest.mark.parametrize("controller", ["elm-hntsm", "elm-hnftsm"])
+def test_printed_elm_law_loses_the_pendulum_for_every_seed(controller, composition):
+    """SPEC §5: with eq. (41)'s |S| the weights grow one way and destabilise."""
+    config, params = _short(controller, T=1.0, elm_law="paper", composition=composition)
+    keys = jax.vmap(jax.random.key)(jnp.arange(8))
+    m = batch_metrics(config, _batch(params, 8), keys)
+    assert np.all(np.asarray(m.failed))
+    assert np.all(np.asarray(m.failure_time) < 0.2)
+    lyap = batch_metrics(_short(controller, T=1.0)[0], _batch(params, 8), keys)
+    assert not np.any(np.asarray(lyap.failed))
+
+
+def test_cart_channel_makes_the_shock_unmatched():
+    """With d dropped from the pendulum row (eq. 3) the shock is no longer a matched force:
+    the ELM, which cancels a matched force (SPEC §5), cannot cancel it, and the angle
+    suffers; without a disturbance the channel makes no difference at all."""
+    kw = {"T": 3.0, "shock_onset": 1.0, "shock_duration": 0.5, "shock_amplitude": 3.0}
+    for c in ("elm-hnftsm", "hnftsm"):
+        force = _m(c, "shock", **kw)
+        cart = _m(c, "shock", disturbance_channel="cart", **kw)
+        assert cart["rms_theta"] > 3 * force["rms_theta"]
+        assert cart["max_abs_theta"] > 3 * force["max_abs_theta"]
+    assert _m("hnftsm", "nominal", T=1.0, disturbance_channel="cart") == _m(
+        "hnftsm", "nominal", T=1.0
+    )
+
+
+@pytest.mark.parametrize("controller", ["hnftsm", "hntsm", "lqr"])
+def test_knowing_the_true_plant_helps_under_mass_uncertainty(controller):
+    known = _m(controller, "nominal", T=5.0, mass_scale=3.0, controller_knows_plant=True)
+    nominal = _m(controller, "nominal", T=5.0, mass_scale=3.0)
+    assert not known["failed"]
+    assert known["rms_theta"] < 0.75 * nominal["rms_theta"]
+    # with the nominal plant there is nothing to know
+    assert _m(controller, "nominal", T=1.0, controller_knows_plant=True) == _m(
+        controller, "nominal", T=1.0
+    )
+
+
+def test_a_tighter_x_fail_fails_earlier_on_the_position_limit():
+    free = _m("hnftsm", "nominal", T=5.0)
+    assert not free["failed"]
+    times = []
+    for x_fail in (0.004, 0.02):
+        m = _m("hnftsm", "nominal", T=5.0, x_fail=x_fail)
+        assert m["failed"] and m["failure_reason"] == "position limit"
+        assert m["max_abs_x"] <= x_fail < free["max_abs_x"]
+        times.append(m["failure_time"])
+    assert times[0] < times[1]
+    assert _m("hnftsm", "nominal", T=5.0, x_fail=1.0) == free
 
 
 def test_online_metrics_equal_metrics_of_the_recorded_trajectory():
@@ -192,26 +246,44 @@ def test_rms_theta_gradient_finite_for_every_gain_and_plant_parameter():
         p = dataclasses.replace(params, gains=gains, plant=plant)
         return rollout(config, p, key).metrics.rms_theta
 
-    gains = jax.tree.map(jnp.asarray, Gains())
-    plant = jax.tree.map(jnp.asarray, PlantParams())
+    gains = jax.tree.map(jnp.asarray, params.gains)
+    plant = jax.tree.map(jnp.asarray, params.plant)
     g_gains, g_plant = jax.jit(jax.grad(loss, argnums=(0, 1)))(gains, plant)
     for name, value in list(vars(g_gains).items()) + list(vars(g_plant).items()):
-        if name.startswith("lqr"):
-            continue
         assert np.all(np.isfinite(np.asarray(value))), name
-    assert float(jnp.abs(g_gains.k).sum()) > 0  # the loss really depends on the gains
+    assert float(jnp.abs(g_gains.k1)) > 0  # the loss really depends on the gains
     assert float(jnp.abs(g_plant.L)) > 0
 
 
-def test_lqr_gradient_through_riccati_is_finite():
-    config, params = _short("lqr", T=0.5)
+GRADIENT_CASES = [
+    ("hnftsm", ("gains.k1", "gains.phi", "gains.zeta2", "plant.L", "plant.M", "mass_scale")),
+    ("elm-hnftsm", ("gains.eta", "gains.k2")),
+    ("lqr", ("gains.q_theta", "gains.r", "plant.L")),  # through the Riccati solve
+]
 
-    def loss(q):
-        p = dataclasses.replace(params, gains=dataclasses.replace(params.gains, lqr_q=q))
-        return rollout(config, p, jax.random.key(0)).metrics.rms_theta
 
-    g = jax.jit(jax.grad(loss))(jnp.asarray(params.gains.lqr_q))
-    assert np.all(np.isfinite(np.asarray(g))) and float(jnp.abs(g).sum()) > 0
+@pytest.mark.parametrize("controller,names", GRADIENT_CASES)
+def test_gradient_values_match_central_differences(controller, names):
+    config, params = _short(
+        controller, "shock", T=1.0, shock_onset=0.3, shock_duration=0.2, shock_amplitude=2.0
+    )
+    key = jax.random.key(0)
+
+    def f(values):
+        p = space.update(params, values)
+        m = rollout(config, p, key).metrics
+        return m.rms_theta + 0.1 * m.control_energy + m.rms_x
+
+    v0 = {n: jnp.asarray(float(space.get(params, n))) for n in names}
+    grad = jax.jit(jax.grad(f))(v0)
+    fj = jax.jit(f)
+    for n in names:
+        h = 1e-5 * abs(float(v0[n]))
+        up, down = dict(v0), dict(v0)
+        up[n], down[n] = v0[n] + h, v0[n] - h
+        fd = (float(fj(up)) - float(fj(down))) / (2 * h)
+        np.testing.assert_allclose(float(grad[n]), fd, rtol=2e-5, err_msg=n)
+        assert fd != 0
 
 
 @pytest.mark.parametrize(
@@ -221,10 +293,18 @@ def test_lqr_gradient_through_riccati_is_finite():
         ({"dt": -1e-3}, r"dt = -0.001: must be > 0"),
         ({"T": 1e-4}, r"T = 0.0001: must be >= dt"),
         ({"cart_mass_scale": -1.0}, r"cart_mass_scale = -1: must be > 0"),
+        ({"mass_scale": 0.0}, r"mass_scale = 0: must be > 0"),
         ({"shock_duration": -1.0}, r"shock_duration = -1: must be >= 0"),
         ({"integrator": "rk45"}, r"integrator = 'rk45'"),
         ({"substeps": 0}, r"substeps = 0"),
         ({"dtype": "float16"}, r"dtype = 'float16'"),
+        ({"theta_fail": 0.0}, r"limits.theta_fail = 0: must be > 0"),
+        ({"values": {"gains.k1": -1.0}}, r"gains.k1 = -1: must be > 0"),
+        ({"values": {"plant.L": 0.0}}, r"plant.L = 0: must be > 0"),
+        ({"values": {"gains.q_x": 1.0}}, r"gains.q_x: controller hnftsm has no such gain"),
+        ({"values": {"gains.k": 1.0}}, r"gains.k: controller hnftsm has no such gain"),
+        ({"values": {"plant.mass": 1.0}}, r"parameter 'plant.mass': unknown"),
+        ({"elm_law": "paper"}, r"elm_law = 'paper': not an option of controller hnftsm"),
     ],
 )
 def test_bad_simulation_input_rejected(kw, message):
@@ -237,6 +317,14 @@ def test_unknown_names_rejected():
         build("pid")
     with pytest.raises(ValueError, match="scenario = 'storm'"):
         build("hsmc", "storm")
+
+
+def test_every_controller_runs_with_its_own_gains_family():
+    for name in ipcjax.CONTROLLERS:
+        config, params = _short(name, T=0.2)
+        assert isinstance(params.gains, entry(name).gains)
+        m = jit_rollout(config, params, jax.random.key(0)).metrics
+        assert not bool(m.failed)
 
 
 def test_public_api_is_importable():

@@ -2,20 +2,18 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pandas as pd
 import pytest
 
 import ipcjax
-from ipcjax import metrics
-from ipcjax.design import Axis, SweepDesign, design_from_dict, rollout_table
-from ipcjax.engine import read_rollouts, run_sweep
-from ipcjax.stats import (
+from ipcjax.sim import metrics
+from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict, rollout_table
+from ipcjax.sweep.engine import read_rollouts, run_sweep
+from ipcjax.sweep.stats import (
     censored_median,
     robustness_margin,
     summarize,
@@ -90,8 +88,8 @@ def test_identical_for_chunk_sizes_1_7_64(tmp_path):
 
 _TWO_DEVICE_SCRIPT = """
 import sys, pandas as pd, jax
-from ipcjax.design import Axis, SweepDesign
-from ipcjax.engine import run_sweep
+from ipcjax.sweep.design import Axis, SweepDesign
+from ipcjax.sweep.engine import run_sweep
 assert len(jax.devices()) == 2, jax.devices()
 d = SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=4, log=True),),
                 controllers=("hnftsm", "elm-hnftsm"), seeds=3, T=0.6)
@@ -115,6 +113,21 @@ def test_identical_for_one_and_two_host_devices(tmp_path):
     pd.testing.assert_frame_equal(two, one)
 
 
+_KILL_AFTER_3_CHUNKS = """
+import os, signal, sys
+from ipcjax.sweep.design import design_from_dict
+from ipcjax.sweep.engine import run_sweep
+done = []
+def on_chunk(name):
+    done.append(name)
+    if len(done) == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+design = design_from_dict({"controllers": ["elm-hnftsm"], "seeds": 40, "T": 1.0,
+                           "axes": {"mass_scale": {"values": [1.0, 2.0]}}})
+run_sweep(design, sys.argv[1], chunk_size=8, quiet=True, on_chunk=on_chunk)
+"""
+
+
 def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_path):
     design = {
         "controllers": ["elm-hnftsm"],
@@ -122,36 +135,14 @@ def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_
         "T": 1.0,
         "axes": {"mass_scale": {"values": [1.0, 2.0]}},
     }
-    cfg = tmp_path / "d.toml"
-    cfg.write_text(
-        'controllers = ["elm-hnftsm"]\nseeds = 40\nT = 1.0\n'
-        "[axes.mass_scale]\nvalues = [1.0, 2.0]\n"
-    )
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "ipcjax",
-            "sweep",
-            str(cfg),
-            "--out",
-            str(out),
-            "--chunk-size",
-            "8",
-            "-q",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILL_AFTER_3_CHUNKS, str(out)], capture_output=True, timeout=600
     )
+    assert proc.returncode == -9  # killed by SIGKILL from its own on_chunk hook
     chunks = out / "chunks"
-    deadline = time.time() + 300
-    while time.time() < deadline and len(list(chunks.glob("*.parquet"))) < 2:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
     done_before = {p.name for p in chunks.glob("*.parquet")}
-    assert 2 <= len(done_before) < 10, done_before  # 80 rollouts / 8 = 10 chunks
+    assert len(done_before) == 3, done_before  # 80 rollouts / 8 = 10 chunks
     assert not (out / "rollouts.parquet").exists()
 
     recomputed = []
@@ -232,6 +223,19 @@ def test_bad_config_values_rejected():
         ({"axes": {"mass_scale": {"values": []}}}, "must not be empty"),
         ({**ok, "seeds": 0}, "seeds = 0: must be an integer >= 1"),
         ({"axes": {"wind": {"values": [1.0]}}}, "axis 'wind': unknown"),
+        ({"axes": {"gains.kk": {"values": [1.0]}}}, "axis 'gains.kk': unknown"),
+        ({"axes": {"gains.k1": {"values": [-1.0]}}}, "axis gains.k1: value -1: must be > 0"),
+        (
+            {"axes": {"gains.k1": {"values": [1.0]}}, "controllers": ["lqr"]},
+            "gains.k1: controller lqr has no such gain",
+        ),
+        ({**ok, "set": {"plant.L": -1.0}}, "set plant.L = -1: must be > 0 m"),
+        ({**ok, "set": {"plant": {"L": "long"}}}, "set plant.L = 'long': must be a number"),
+        ({**ok, "set": {"mass_scale": 2.0}}, "mass_scale is both an axis and a fixed value"),
+        (
+            {"axes": {"mass_scale": {"values": [1.0]}, "cart_mass_scale": {"values": [1.0]}}},
+            "mass_scale and cart_mass_scale both set cart_mass_scale",
+        ),
         ({**ok, "controllers": ["pid"]}, "controller = 'pid'"),
         ({**ok, "design": "lhs"}, "n_points"),
         ({"axes": {"mass_scale": {"low": 0.5, "high": 2.0, "num": 0}}}, "num = 0"),
@@ -262,6 +266,7 @@ def test_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path, text, fra
         text=True,
         timeout=120,
     )
+    assert "Traceback" not in r.stderr
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0], r.stderr
@@ -307,3 +312,52 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
     )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert json.loads((out / "manifest.json").read_text())["chunk_size"] == 1024
+
+
+def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):
+    """Axes over gains.eta x plant.L x mass_scale run as one traced batch; each row is
+    the single rollout with those values set by name."""
+    raw = {
+        "controllers": ["elm-hnftsm", "hnftsm"],
+        "seeds": 2,
+        "T": 0.5,
+        "axes": {
+            "gains": {"eta": {"values": [40.0, 90.0]}},
+            "plant.L": {"values": [0.1, 0.2]},
+            "mass_scale": {"values": [1.0, 2.5]},
+        },
+        "set": {"gains.k1": 12.0},
+    }
+    with pytest.raises(ValueError, match="gains.eta: controller hnftsm has no such gain"):
+        design_from_dict(raw)
+    raw["axes"]["gains"] = {"k2": {"values": [8.0, 14.0]}}
+    design = design_from_dict(raw)
+    df = run_sweep(design, tmp_path, quiet=True)
+    assert len(df) == 8 * 2 + 8
+    assert list(df.columns[:6]) == [
+        "rollout",
+        "controller",
+        "composition",
+        "switching",
+        "elm_law",
+        "n_hidden",
+    ]
+    assert df[df.controller == "hnftsm"].elm_law.isna().all()
+    for _, row in df.sample(6, random_state=0).iterrows():
+        single = metrics.to_dict(
+            ipcjax.simulate(
+                row.controller,
+                "nominal",
+                seed=int(row.seed),
+                T=0.5,
+                values={
+                    "gains.k1": 12.0,
+                    "gains.k2": row["gains.k2"],
+                    "plant.L": row["plant.L"],
+                    "mass_scale": row["mass_scale"],
+                },
+            ).metrics
+        )
+        for name in ("rms_x", "rms_theta", "control_energy", "max_abs_u"):
+            assert row[name] == single[name], name
+    assert df.groupby("plant.L").rms_theta.median().nunique() == 2  # the axis matters

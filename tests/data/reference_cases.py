@@ -2,9 +2,9 @@
 
 ``CASES`` covers every controller and scenario and every structural and numerical option.
 ``python tests/data/reference_cases.py`` writes ``rollouts_before.csv`` from the code as it
-stands; ``tests/test_reference.py`` recomputes every case and compares bit for bit. The file
-was first written by the code before the issue-6 refactor (commit message says so), and is
-rewritten only when an issue allows a number to change.
+stands; ``tests/test_reference.py`` recomputes every case and compares bit for bit. The
+numbers were written by the code before the issue-6 refactor (commit cec5ac8, from
+33121b7) and are rewritten only when an issue allows a number to change.
 """
 
 from __future__ import annotations
@@ -64,35 +64,43 @@ def _cases():
 
 
 CASES = _cases()
-GAIN_CASES = [  # gains other than Table 2 (the gains pytree is traced too)
+_STATIC_OPTIONS = ("composition", "elm_law", "switching", "n_hidden")
+_GAINS = {  # gains other than Table 2 (the gains pytree is traced too)
+    "hnftsm": {
+        "gains.k1": 14.0,
+        "gains.k2": 6.0,
+        "gains.phi": 0.02,
+        "gains.zeta1": 1.3,
+        "gains.zeta2": 1.4,
+        "gains.Lambda1": 3.0,
+        "gains.Lambda2": 2.5,
+    },
+    "elm-hnftsm": {
+        "gains.eta": 120.0,
+        "gains.mu": 0.7,
+        "gains.sigma1": 4.0,
+        "gains.sigma2": 2.5,
+        "gains.delta1": 5.0,
+        "gains.delta2": 3.0,
+    },
+    "hsmc": {"gains.c1": 2.0, "gains.c2": 5.0, "gains.k1": 20.0, "gains.k2": 20.0},
+    "lqr": {
+        "gains.q_x": 1.0,
+        "gains.q_xdot": 1.0,
+        "gains.q_theta": 50.0,
+        "gains.q_thetadot": 2.0,
+        "gains.r": 0.5,
+    },
+}
+GAIN_CASES = [
     {
-        "controller": "hnftsm",
-        "scenario": "shock",
+        "controller": c,
+        "scenario": "nominal" if c == "hsmc" else "shock",
         "seed": 0,
         **_BASE,
-        "gains": {"k": (14.0, 6.0), "phi": 0.02, "zeta": (1.3, 1.4), "Lambda": (3.0, 2.5)},
-    },
-    {
-        "controller": "elm-hnftsm",
-        "scenario": "shock",
-        "seed": 0,
-        **_BASE,
-        "gains": {"eta": 120.0, "mu": 0.7, "sigma": (4.0, 2.5), "delta": (5.0, 3.0)},
-    },
-    {
-        "controller": "hsmc",
-        "scenario": "nominal",
-        "seed": 0,
-        **_BASE,
-        "gains": {"c": (2.0, 5.0), "k": (20.0, 20.0)},
-    },
-    {
-        "controller": "lqr",
-        "scenario": "shock",
-        "seed": 0,
-        **_BASE,
-        "gains": {"lqr_q": (1.0, 1.0, 50.0, 2.0), "lqr_r": 0.5},
-    },
+        "values": values,
+    }
+    for c, values in _GAINS.items()
 ]
 
 
@@ -100,30 +108,38 @@ def case_id(case: dict) -> str:
     return ";".join(f"{k}={case[k]}" for k in sorted(case))
 
 
-def main() -> int:
-    import dataclasses
-
+def compute(case: dict) -> dict:
+    """Every metric of one case, by the lane-block path (``ipcjax.simulate``, as sweeps
+    compute) and by the scalar program (``jit_rollout``)."""
     import jax
-    import pandas as pd
 
     import ipcjax
-    from ipcjax import metrics
+    from ipcjax.control import entry
+    from ipcjax.sim import metrics
 
-    rows = []
-    for case in CASES + GAIN_CASES:
-        kw = {k: v for k, v in case.items() if k not in ("controller", "scenario", "seed")}
-        if "gains" in kw:
-            kw["gains"] = dataclasses.replace(ipcjax.Gains(), **kw["gains"])
-        r = ipcjax.simulate(case["controller"], case["scenario"], seed=case["seed"], **kw)
-        lane = metrics.to_dict(r.metrics)
-        config, params = ipcjax.build(case["controller"], case["scenario"], **kw)
-        jit = metrics.to_dict(
-            ipcjax.jit_rollout(config, params, jax.random.key(case["seed"])).metrics
-        )
-        row = {"case": case_id(case)}
-        row.update({f"lanes.{k}": v for k, v in lane.items()})
-        row.update({f"jit.{k}": v for k, v in jit.items()})
-        rows.append(row)
+    # Before issue 6 a controller ignored options it does not take (LQR with
+    # composition="paper"); now they are refused, so they are dropped here.
+    kw = {
+        k: v
+        for k, v in case.items()
+        if k not in ("controller", "scenario", "seed")
+        and (k not in _STATIC_OPTIONS or k in entry(case["controller"]).options)
+    }
+    lane = metrics.to_dict(
+        ipcjax.simulate(case["controller"], case["scenario"], seed=case["seed"], **kw).metrics
+    )
+    config, params = ipcjax.build(case["controller"], case["scenario"], **kw)
+    jit = ipcjax.jit_rollout(config, params, jax.random.key(case["seed"])).metrics
+    row = {"case": case_id(case)}
+    row.update({f"lanes.{k}": v for k, v in lane.items()})
+    row.update({f"jit.{k}": v for k, v in metrics.to_dict(jit).items()})
+    return row
+
+
+def main() -> int:
+    import pandas as pd
+
+    rows = [compute(case) for case in CASES + GAIN_CASES]
     out = Path(__file__).with_name("rollouts_before.csv")
     pd.DataFrame(rows).to_csv(out, index=False)
     print(f"wrote {out} ({len(rows)} cases)")

@@ -1,4 +1,4 @@
-"""Figures of sweep results (issue 3), written as PNG and PDF. Each says what it shows:
+"""Figures of sweep results, written as PNG and PDF. Each says what it shows:
 axes with units, controllers, rollout counts and failures."""
 
 from __future__ import annotations
@@ -14,27 +14,28 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ipcjax.stats import GROUP, survival_curve, wilson_interval  # noqa: E402
+from ipcjax import space  # noqa: E402
+from ipcjax.control.registry import spec_label  # noqa: E402
+from ipcjax.sweep.stats import structure_keys, survival_curve, wilson_interval  # noqa: E402
 
 __all__ = ["write_figures"]
 
-UNITS = {
-    "mass_scale": "x nominal",
-    "cart_mass_scale": "x nominal",
-    "pole_mass_scale": "x nominal",
-    "shock_amplitude": "N",
-    "shock_onset": "s",
-    "shock_duration": "s",
-    "periodic_amplitude": "N",
-    "periodic_frequency": "rad/s",
-    "theta0": "rad",
-}
+
+def _groups(df):
+    """``(label, rows)`` per controller structure, in table order."""
+    keys = structure_keys(df)
+    for values, g in df.groupby(keys, sort=False, dropna=False):
+        values = values if isinstance(values, tuple) else (values,)
+        yield spec_label(values[0], dict(zip(keys[1:], values[1:], strict=True))), g
 
 
-def _label(key) -> str:
-    name, comp, law = key
-    text = name if comp == "hierarchical" else f"{name} ({comp})"
-    return text if law in ("n/a", "lyapunov") else f"{text}, ELM law {law}"
+def _stem(label: str) -> str:
+    """A file-name part from a controller label."""
+    return "".join(ch if ch.isalnum() or ch in "-." else "_" for ch in label).strip("_")
+
+
+def _axis_label(df, axis) -> str:
+    return space.label(axis, tuple(df.controller.unique()))
 
 
 def _save(fig, out: Path, stem: str, written: list):
@@ -47,7 +48,7 @@ def _save(fig, out: Path, stem: str, written: list):
 
 def _failure_vs_axis(df, axis, out, written):
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for key, g in df.groupby(GROUP, sort=False):
+    for key, g in _groups(df):
         per = g.groupby(axis).failed.agg(["sum", "count"]).sort_index()
         rate = per["sum"] / per["count"]
         ci = np.array(
@@ -63,13 +64,13 @@ def _failure_vs_axis(df, axis, out, written):
             elinewidth=0.6,
             capsize=2,
             alpha=0.85,
-            label=f"{_label(key)} ({int(per['sum'].sum())}/{len(g)} failed, "
+            label=f"{key} ({int(per['sum'].sum())}/{len(g)} failed, "
             f">= {int(per['count'].min())} per point)",
         )
     if axis.endswith("mass_scale"):
         ax.set_xscale("log")
         ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
-    ax.set_xlabel(f"{axis} ({UNITS.get(axis, '')})")
+    ax.set_xlabel(_axis_label(df, axis))
     ax.set_ylabel("failure rate (95 % Wilson interval)")
     ax.set_ylim(-0.02, 1.02)
     ax.set_title(f"Failure rate against {axis}, {len(df)} rollouts", fontsize=10)
@@ -79,7 +80,7 @@ def _failure_vs_axis(df, axis, out, written):
 
 
 def _heatmaps(df, ax_x, ax_y, out, written):
-    for key, g in df.groupby(GROUP, sort=False):
+    for key, g in _groups(df):
         fail = g.pivot_table(index=ax_y, columns=ax_x, values="failed", aggfunc="mean")
         rms = (
             g[~g.failed]
@@ -107,23 +108,20 @@ def _heatmaps(df, ax_x, ax_y, out, written):
             a.set_yticks(
                 np.arange(data.shape[0]) + 0.5, [f"{v:.3g}" for v in data.index], fontsize=7
             )
-            a.set_xlabel(f"{ax_x} ({UNITS.get(ax_x, '')})")
-            a.set_ylabel(f"{ax_y} ({UNITS.get(ax_y, '')})")
+            a.set_xlabel(_axis_label(df, ax_x))
+            a.set_ylabel(_axis_label(df, ax_y))
             a.set_title(title, fontsize=9)
             fig.colorbar(im, ax=a)
         fig.suptitle(
-            f"{_label(key)}: {len(g)} rollouts, {int(g.failed.sum())} failed "
-            "(blank: every rollout failed)",
+            f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed (blank: every rollout failed)",
             fontsize=10,
         )
-        _save(
-            fig, out, f"heatmap_{ax_x}_{ax_y}_{key[0]}_{key[1]}_{key[2]}".replace("/", ""), written
-        )
+        _save(fig, out, f"heatmap_{ax_x}_{ax_y}_{_stem(key)}", written)
 
 
 def _ecdf(df, out, written):
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for key, g in df.groupby(GROUP, sort=False):
+    for key, g in _groups(df):
         v = np.sort(g[~g.failed].rms_theta.to_numpy(float))
         if v.size:
             # the curve tops out at the survivors' share: failures are not averaged in
@@ -131,7 +129,7 @@ def _ecdf(df, out, written):
                 v,
                 np.arange(1, v.size + 1) / len(g),
                 where="post",
-                label=f"{_label(key)} ({int(g.failed.sum())}/{len(g)} failed)",
+                label=f"{key} ({int(g.failed.sum())}/{len(g)} failed)",
             )
     ax.set_xscale("log")
     ax.set_xlabel("angle RMS (rad)")
@@ -145,13 +143,13 @@ def _ecdf(df, out, written):
 def _survival(df, T, out, written):
     t = np.linspace(0, T, 400)
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for key, g in df.groupby(GROUP, sort=False):
+    for key, g in _groups(df):
         st = np.where(g.failed, np.nan, g.settling_time_theta.to_numpy(float))
         ax.step(
             t,
             survival_curve(st, t),
             where="post",
-            label=f"{_label(key)} ({int(g.failed.sum())} failed, counted as never settled)",
+            label=f"{key} ({int(g.failed.sum())} failed, counted as never settled)",
         )
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("fraction not yet settled (|theta| > band)")
@@ -165,11 +163,11 @@ def _survival(df, T, out, written):
 
 
 def _seed_spread(df, axis, out, written):
-    elm = df[df.elm_law != "n/a"]
-    if elm.empty or elm.seed.nunique() < 2:
+    elm = df[df.groupby(structure_keys(df), dropna=False).seed.transform("nunique") > 1]
+    if elm.empty:
         return
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for key, g in elm.groupby(GROUP, sort=False):
+    for key, g in _groups(elm):
         ok = g[~g.failed]
         per = ok.groupby(axis).rms_theta
         x = per.median().index
@@ -178,7 +176,7 @@ def _seed_spread(df, axis, out, written):
             per.median(),
             marker="o",
             ms=3,
-            label=f"{_label(key)}: median, 5-95 % over {g.seed.nunique()} seeds",
+            label=f"{key}: median, 5-95 % over {g.seed.nunique()} seeds",
         )
         ax.fill_between(
             x, per.quantile(0.05), per.quantile(0.95), color=line.get_color(), alpha=0.2
@@ -186,7 +184,7 @@ def _seed_spread(df, axis, out, written):
     if axis.endswith("mass_scale"):
         ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel(f"{axis} ({UNITS.get(axis, '')})")
+    ax.set_xlabel(_axis_label(df, axis))
     ax.set_ylabel("angle RMS (rad), rollouts that did not fail")
     ax.set_title("Spread over ELM seeds", fontsize=10)
     ax.legend(fontsize=7)

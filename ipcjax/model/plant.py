@@ -14,7 +14,7 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ipcjax._validation import check, is_concrete, pytree_dataclass
+from ipcjax._pytree import param, positive, pytree_dataclass
 
 __all__ = [
     "PlantParams",
@@ -40,18 +40,12 @@ class PlantParams:
         g: gravitational acceleration, m/s^2 (> 0).
     """
 
-    m: float = 0.14
-    M: float = 1.0
-    L: float = 0.125
-    g: float = 9.8
+    prefix = "plant."
 
-    def __post_init__(self):
-        if not is_concrete((self.m, self.M, self.L, self.g)):
-            return
-        check("pendulum mass m", self.m, lambda v: v > 0, "> 0 kg")
-        check("cart mass M", self.M, lambda v: v > 0, "> 0 kg")
-        check("pendulum length L", self.L, lambda v: v > 0, "> 0 m")
-        check("gravity g", self.g, lambda v: v > 0, "> 0 m/s^2")
+    m: float = param(0.14, "kg", "pendulum mass (Table 1)", positive())
+    M: float = param(1.0, "kg", "cart mass (Table 1)", positive())
+    L: float = param(0.125, "m", "pendulum length, pivot to point mass (Table 1)", positive())
+    g: float = param(9.8, "m/s^2", "gravitational acceleration (Table 1)", positive())
 
     def scaled(self, cart_mass_scale=1.0, pole_mass_scale=1.0) -> PlantParams:
         """The same plant with ``M`` and ``m`` multiplied by the given factors (traced-safe)."""

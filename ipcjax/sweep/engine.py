@@ -1,4 +1,4 @@
-"""Run a :class:`~ipcjax.design.SweepDesign`: chunked, sharded, resumable (issue 3).
+"""Run a :class:`~ipcjax.sweep.design.SweepDesign`: chunked, sharded, resumable.
 
 Per controller structure one function is compiled: ``shard_map`` over the devices of a
 1-D mesh, each device running :func:`ipcjax.batch.metrics_in_lanes` on its share. A chunk
@@ -12,7 +12,6 @@ size or the number of devices.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import platform
@@ -27,13 +26,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from jax.sharding import Mesh, PartitionSpec
 
-from ipcjax import __version__
-from ipcjax.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
-from ipcjax.controllers import ControllerSpec
-from ipcjax.design import AXES, SweepDesign, rollout_table
-from ipcjax.metrics import FAILURE_REASONS, METRIC_NAMES
-from ipcjax.scenarios import scenario as named_scenario
-from ipcjax.simulate import SimConfig, SimParams, n_steps_for
+from ipcjax import __version__, space
+from ipcjax.control.registry import ControllerSpec
+from ipcjax.model.failure import FAILURE_REASONS
+from ipcjax.model.scenarios import scenario as named_scenario
+from ipcjax.sim.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
+from ipcjax.sim.metrics import METRIC_NAMES
+from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
+from ipcjax.sweep.design import SweepDesign, option_columns, rollout_table
 
 __all__ = ["run_sweep", "read_rollouts", "chunk_runner", "params_for_rows", "ROLLOUTS_FILE"]
 
@@ -41,16 +41,26 @@ ROLLOUTS_FILE = "rollouts.parquet"
 _MANIFEST = "manifest.json"
 
 
-def params_for_rows(design: SweepDesign, rows: pd.DataFrame) -> SimParams:
-    """Batched :class:`SimParams` for a block of rows (leading axis = rows)."""
-    base = SimParams(scenario=named_scenario(design.scenario), dt=design.dt)
+def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
+    """The parameters every rollout of ``spec`` starts from: its Table 2 gains, the
+    design's scenario preset and ``dt``, and the design's fixed values."""
+    base = SimParams(
+        gains=spec.entry.gains(), scenario=named_scenario(design.scenario), dt=design.dt
+    )
+    return space.update(base, design.values, {n: f"set {n}" for n in design.values})
+
+
+def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFrame) -> SimParams:
+    """Batched :class:`SimParams` of ``spec`` for a block of rows (leading axis = rows);
+    each axis column is set by name (:func:`ipcjax.space.set`), checked as a whole."""
     n = len(rows)
-    batch = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)), base)
-    fields = {}
+    batch = jax.tree.map(
+        lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)),
+        base_params(design, spec),
+    )
     for axis in design.axes:
-        for field in AXES[axis.name][0]:
-            fields[field] = rows[axis.name].to_numpy(float)
-    return dataclasses.replace(batch, scenario=dataclasses.replace(batch.scenario, **fields))
+        batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), f"axis {axis.name}")
+    return batch
 
 
 def chunk_runner(config: SimConfig, devices: list, lanes: int) -> Callable:
@@ -90,13 +100,15 @@ def _versions(devices) -> dict:
     }
 
 
-def _write_parquet(df: pd.DataFrame, path: Path, metadata: dict):
+def _write_parquet(df: pd.DataFrame, path: Path, metadata: dict) -> pd.DataFrame:
+    """Write ``df`` atomically; return it as it reads back (the types on disk)."""
     table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[b"ipcjax"] = json.dumps(metadata).encode()
     tmp = path.with_name(path.name + ".tmp")
     pq.write_table(table.replace_schema_metadata(meta), tmp)
     os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
+    return table.to_pandas()
 
 
 def read_rollouts(out: str | Path) -> tuple[pd.DataFrame, dict]:
@@ -171,15 +183,15 @@ def run_sweep(
     bar = tqdm(total=len(table), unit="rollout", disable=quiet, smoothing=0.1)
     parts = []
     width = n_dev * lanes
+    option_cols = option_columns(design.structures())
     for s_idx, spec in enumerate(design.structures()):
-        rows = table[
-            (table.controller == spec.name)
-            & (table.composition == spec.composition)
-            & (table.elm_law == (spec.elm_law if spec.uses_elm else "n/a"))
-        ]
-        config = SimConfig(
-            controller=ControllerSpec(spec.name, spec.composition, spec.elm_law), n_steps=n_steps
-        )
+        taken = spec.option_dict()
+        mask = table.controller == spec.name
+        for col in option_cols:
+            same = table[col].isna() if col not in taken else table[col].eq(taken[col])
+            mask &= same.fillna(False).astype(bool)
+        rows = table[mask]
+        config = SimConfig(controller=spec, n_steps=n_steps)
         runner = None
         for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
             block = rows.iloc[start : start + chunk_size]
@@ -190,13 +202,12 @@ def run_sweep(
                 bar.update(len(block))
                 continue
             runner = runner or chunk_runner(config, devs, lanes)
-            params = params_for_rows(design, block)
+            params = params_for_rows(design, spec, block)
             keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
             params, keys = pad_to_lanes((params, keys), width)
             m = runner(params, keys)
             frame = pd.concat([block.reset_index(drop=True), _metrics_frame(m, len(block))], axis=1)
-            _write_parquet(frame, path, {"chunk": name})
-            parts.append(frame)
+            parts.append(_write_parquet(frame, path, {"chunk": name}))
             bar.update(len(block))
             if on_chunk is not None:
                 on_chunk(name)
@@ -208,7 +219,7 @@ def run_sweep(
         "chunk_size": chunk_size,
         "lanes": lanes,
     }
-    _write_parquet(result, out / ROLLOUTS_FILE, metadata)
+    result = _write_parquet(result, out / ROLLOUTS_FILE, metadata)
     if csv:
         tmp = out / "rollouts.csv.tmp"
         result.to_csv(tmp, index=False)

@@ -15,8 +15,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ipcjax.metrics import Metrics
-from ipcjax.simulate import SimConfig, SimParams, rollout
+from ipcjax.sim.metrics import Metrics
+from ipcjax.sim.params import SimConfig, SimParams
+from ipcjax.sim.rollout import rollout
 
 __all__ = [
     "DEFAULT_LANES",

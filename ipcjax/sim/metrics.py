@@ -12,7 +12,7 @@ Conventions:
 - Settling time is the last sample time at which the error was outside its band; a rollout
   still outside at ``T``, or failed, is *not settled* (``nan``, censored).
 - Missing values are ``nan``: settling time of an unsettled rollout, ``estimation_rms``
-  without an ELM, ``failure_time`` of a rollout that did not fail.
+  for a controller that estimates no disturbance, ``failure_time`` of a rollout that did not fail.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ipcjax.model.failure import FAILURE_REASONS
 
 __all__ = [
     "Accumulator",
@@ -34,9 +36,6 @@ __all__ = [
     "finalize",
     "to_dict",
 ]
-
-# failure_reason codes (SPEC §2).
-FAILURE_REASONS = ("none", "non-finite state", "angle limit", "position limit")
 
 
 class Accumulator(NamedTuple):
@@ -69,7 +68,7 @@ class Metrics(NamedTuple):
     max_abs_x: jax.Array  # m
     failed: jax.Array  # bool
     failure_time: jax.Array  # s, nan if not failed
-    estimation_rms: jax.Array  # N, nan without ELM
+    estimation_rms: jax.Array  # N, nan for controllers that estimate no disturbance
     failure_reason: jax.Array  # int, index into FAILURE_REASONS
 
 
@@ -104,7 +103,7 @@ def add_state(acc: Accumulator, alive, t, e_x, e_theta, band_x, band_theta) -> A
 
 
 def add_control(acc: Accumulator, alive, u, est_error) -> Accumulator:
-    """Fold in one held input ``u`` (N) and the ELM error ``d_hat - d`` (N) of that sample."""
+    """Fold in one held input ``u`` (N) and the estimation error ``d_hat - d`` (N)."""
     w = alive.astype(u.dtype)
     first = acc.n_controls == 0
     return acc._replace(
@@ -117,7 +116,9 @@ def add_control(acc: Accumulator, alive, u, est_error) -> Accumulator:
     )
 
 
-def finalize(acc: Accumulator, dt, failed, failure_time, failure_reason, uses_elm: bool) -> Metrics:
+def finalize(
+    acc: Accumulator, dt, failed, failure_time, failure_reason, estimates_disturbance: bool
+) -> Metrics:
     nan = jnp.full((), jnp.nan, acc.sum_sq_x.dtype)
 
     def settling(last_out, out_at_end):
@@ -138,7 +139,7 @@ def finalize(acc: Accumulator, dt, failed, failure_time, failure_reason, uses_el
         max_abs_x=acc.max_abs_x,
         failed=failed,
         failure_time=jnp.where(failed, failure_time, nan),
-        estimation_rms=jnp.sqrt(acc.sum_sq_est / n_controls) if uses_elm else nan,
+        estimation_rms=jnp.sqrt(acc.sum_sq_est / n_controls) if estimates_disturbance else nan,
         failure_reason=failure_reason,
     )
 

@@ -13,7 +13,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from ipcjax._validation import check, is_concrete, pytree_dataclass
+from ipcjax._pytree import nonnegative, param, positive, pytree_dataclass
 
 __all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "initial_state"]
 
@@ -22,41 +22,32 @@ __all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "initial_state"]
 class Scenario:
     """Plant variation, disturbance force and initial condition of one rollout.
 
-    Attributes:
-        cart_mass_scale: true cart mass / nominal (x3 in the paper's uncertainty case), > 0.
-        pole_mass_scale: true pendulum mass / nominal, > 0.
-        shock_amplitude: force of the rectangular shock, N.
-        shock_onset: start of the shock, s (>= 0).
-        shock_duration: length of the shock, s (>= 0); active for ``onset <= t < onset+duration``.
-        periodic_amplitude: amplitude of ``A sin(omega t)``, N.
-        periodic_frequency: ``omega``, rad/s (>= 0).
-        theta0: initial pendulum angle, rad (paper: -0.05).
-        x0: initial cart position, m.
-        x_ref: cart set-point, m (regulation to a constant; ``theta_d = 0``).
+    Its fields are named without a prefix in the parameter space (``shock_amplitude``,
+    ``theta0`` ...), as the paper names them; ``mass_scale`` sets both mass scales.
     """
 
-    cart_mass_scale: float = 1.0
-    pole_mass_scale: float = 1.0
-    shock_amplitude: float = 0.0
-    shock_onset: float = 5.0
-    shock_duration: float = 1.0
-    periodic_amplitude: float = 0.0
-    periodic_frequency: float = 1.0
-    theta0: float = -0.05
-    x0: float = 0.0
-    x_ref: float = 0.0
-
-    def __post_init__(self):
-        values = tuple(getattr(self, f.name) for f in dataclasses.fields(self))
-        if not is_concrete(values):
-            return
-        check("cart_mass_scale", self.cart_mass_scale, lambda v: v > 0, "> 0")
-        check("pole_mass_scale", self.pole_mass_scale, lambda v: v > 0, "> 0")
-        check("shock_onset", self.shock_onset, lambda v: v >= 0, ">= 0 s")
-        check("shock_duration", self.shock_duration, lambda v: v >= 0, ">= 0 s")
-        check("periodic_frequency", self.periodic_frequency, lambda v: v >= 0, ">= 0 rad/s")
-        for name in ("shock_amplitude", "periodic_amplitude", "theta0", "x0", "x_ref"):
-            check(name, getattr(self, name), lambda v: v == v, "a finite number")
+    cart_mass_scale: float = param(
+        1.0,
+        "x nominal",
+        "true cart mass / nominal M (x3 in the paper's uncertainty case)",
+        positive(),
+    )
+    pole_mass_scale: float = param(1.0, "x nominal", "true pendulum mass / nominal m", positive())
+    shock_amplitude: float = param(0.0, "N", "force of the rectangular shock")
+    shock_onset: float = param(5.0, "s", "start of the shock", nonnegative())
+    shock_duration: float = param(
+        1.0,
+        "s",
+        "length of the shock (active for onset <= t < onset + duration)",
+        nonnegative(),
+    )
+    periodic_amplitude: float = param(0.0, "N", "amplitude A of the force A sin(omega t)")
+    periodic_frequency: float = param(
+        1.0, "rad/s", "angular frequency omega of the periodic force", nonnegative()
+    )
+    theta0: float = param(-0.05, "rad", "initial pendulum angle (paper: -0.05)")
+    x0: float = param(0.0, "m", "initial cart position")
+    x_ref: float = param(0.0, "m", "cart set-point (regulation to a constant; theta_d = 0)")
 
 
 SCENARIOS: dict[str, Scenario] = {

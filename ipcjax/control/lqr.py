@@ -13,9 +13,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ipcjax.plant import PlantParams, vector_field
+from ipcjax._ordered import ordered_sum
+from ipcjax.control.base import ControlInfo, Controller, Model
+from ipcjax.model.plant import PlantParams, vector_field
 
-__all__ = ["linearise", "solve_care", "lqr_gain"]
+__all__ = ["linearise", "solve_care", "lqr_gain", "lqr"]
 
 _SIGN_ITERATIONS = 40  # quadratic convergence; 40 is far past machine precision here
 
@@ -58,3 +60,22 @@ def lqr_gain(params: PlantParams, q, r, dtype=None) -> jax.Array:
     R = jnp.reshape(jnp.asarray(r, A.dtype), (1, 1))
     P = solve_care(A, B, Q, R)
     return jnp.linalg.solve(R, B.T @ P)[0]
+
+
+def lqr() -> Controller:
+    """State feedback ``u = -K (x - x_ref)`` with the LQR gain of the controller's model.
+
+    ``K`` is solved once per rollout, in ``init``, from the model the controller holds
+    (nominal unless it knows the plant), and is the controller's state.
+    """
+
+    def init(gains, model: Model, key):
+        del key
+        return lqr_gain(model.plant, gains.q, gains.r, model.dt.dtype)
+
+    def step(gains, model: Model, K, x, t):
+        del gains, t
+        u = -ordered_sum(K * (x - model.reference))
+        return u, K, ControlInfo(jnp.full_like(u, jnp.nan), jnp.zeros_like(u))
+
+    return Controller(init=init, step=step)

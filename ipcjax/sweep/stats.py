@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import norm
 
+from ipcjax.control.registry import option_names
+
 __all__ = [
     "wilson_interval",
     "survival_curve",
@@ -18,10 +20,15 @@ __all__ = [
     "worst_rollouts",
     "robustness_margin",
     "SUMMARY_METRICS",
+    "structure_keys",
 ]
 
 SUMMARY_METRICS = ("rms_x", "rms_theta", "control_energy", "chattering")
-GROUP = ["controller", "composition", "elm_law"]
+
+
+def structure_keys(df: pd.DataFrame) -> list[str]:
+    """The columns that name a controller structure: ``controller`` and its options."""
+    return ["controller"] + [c for c in option_names() if c in df.columns]
 
 
 def wilson_interval(k, n, confidence: float = 0.95) -> tuple[float, float]:
@@ -108,7 +115,7 @@ def _group_summary(g: pd.DataFrame) -> dict:
 
 def summarize(df: pd.DataFrame, by: list[str] | None = None) -> pd.DataFrame:
     """One row per controller structure (and per value of each column in ``by``)."""
-    keys = GROUP + list(by or [])
+    keys = structure_keys(df) + list(by or [])
     rows = []
     for values, g in df.groupby(keys, sort=False, dropna=False):
         rows.append({**dict(zip(keys, values, strict=True)), **_group_summary(g)})
@@ -120,7 +127,7 @@ def worst_rollouts(df: pd.DataFrame, k: int = 5) -> pd.DataFrame:
     ranked = df.assign(_ft=df.failure_time.fillna(np.inf)).sort_values(
         ["failed", "_ft", "rms_theta"], ascending=[False, True, False]
     )
-    return ranked.groupby(GROUP, sort=False).head(k).drop(columns="_ft")
+    return ranked.groupby(structure_keys(df), sort=False, dropna=False).head(k).drop(columns="_ft")
 
 
 def robustness_margin(
@@ -133,7 +140,8 @@ def robustness_margin(
     ``nan`` when already the first fails it. For a downward margin, negate the axis.
     """
     rows = []
-    for values, g in df.groupby(GROUP, sort=False):
+    keys = structure_keys(df)
+    for values, g in df.groupby(keys, sort=False, dropna=False):
         rates = g.groupby(axis).failed.mean().sort_index()
         if start is not None:
             rates = rates[rates.index >= start]
@@ -144,7 +152,7 @@ def robustness_margin(
             margin = value
         rows.append(
             {
-                **dict(zip(GROUP, values, strict=True)),
+                **dict(zip(keys, values, strict=True)),
                 "axis": axis,
                 "threshold": threshold,
                 "margin": margin,

@@ -9,7 +9,7 @@ matplotlib.use("Agg")  # files only; no display is assumed
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ipcjax.simulate import Trajectory  # noqa: E402
+from ipcjax.sim.rollout import Trajectory  # noqa: E402
 
 __all__ = ["response_figure", "panel_figure", "PANELS"]
 

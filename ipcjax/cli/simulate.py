@@ -1,0 +1,196 @@
+"""``ipcjax simulate``: one closed-loop rollout, its metrics, optionally its response."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from ipcjax.cli._common import add_set_option, number, positive_int
+
+__all__ = ["add_parser", "SHORTCUTS"]
+
+# convenience flag -> parameter name (its help text and range come from the declaration)
+SHORTCUTS = {
+    "mass_scale": "mass_scale",
+    "cart_mass_scale": "cart_mass_scale",
+    "pole_mass_scale": "pole_mass_scale",
+    "shock_amplitude": "shock_amplitude",
+    "shock_onset": "shock_onset",
+    "shock_duration": "shock_duration",
+    "periodic_amplitude": "periodic_amplitude",
+    "periodic_frequency": "periodic_frequency",
+    "theta0": "theta0",
+    "phi": "gains.phi",
+}
+# controller option -> flag
+OPTION_FLAGS = {
+    "composition": "--composition",
+    "elm_law": "--elm-law",
+    "switching": "--switching",
+    "n_hidden": "--n-hidden",
+}
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def add_parser(sub) -> None:
+    from ipcjax import space
+    from ipcjax.control.registry import registered
+    from ipcjax.control.smc import COMPOSITIONS, ELM_LAWS, SWITCHINGS
+    from ipcjax.model.integrate import INTEGRATORS
+    from ipcjax.model.scenarios import SCENARIOS
+    from ipcjax.sim.params import CHANNELS
+
+    p = sub.add_parser(
+        "simulate",
+        help="run one closed-loop rollout and print its metrics",
+        description="Run one closed-loop rollout and print its SPEC §8 metrics.",
+    )
+    p.add_argument("--controller", choices=registered(), default="elm-hnftsm")
+    p.add_argument(
+        "--scenario",
+        choices=tuple(SCENARIOS),
+        default="nominal",
+        help="preset of SPEC §7 that the other flags modify",
+    )
+    p.add_argument(
+        "--composition",
+        choices=COMPOSITIONS,
+        default=None,
+        help="SMC composition (default hierarchical, SPEC §4; paper: eqs. 27-29, 34)",
+    )
+    p.add_argument(
+        "--elm-law",
+        choices=ELM_LAWS,
+        default=None,
+        help="ELM law of the ELM controllers (default lyapunov, SPEC §5)",
+    )
+    p.add_argument(
+        "--switching",
+        choices=SWITCHINGS,
+        default=None,
+        help="SMC switching function (default sat(S/phi))",
+    )
+    p.add_argument(
+        "--n-hidden", type=positive_int, default=None, help="ELM hidden nodes (default 20)"
+    )
+    for dest, name in SHORTCUTS.items():
+        decl = space.info(name)
+        p.add_argument(
+            _flag(dest),
+            dest=dest,
+            type=number,
+            default=None,
+            help=f"{decl.doc} [{decl.unit}] (sets {name})",
+        )
+    add_set_option(p)
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (draws the ELM features)")
+    p.add_argument("--dt", type=number, default=1e-3, help="sample time, s")
+    p.add_argument("--T", type=number, default=10.0, help="horizon, s")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4")
+    p.add_argument(
+        "--substeps", type=positive_int, default=1, help="integration steps per control sample"
+    )
+    p.add_argument(
+        "--disturbance-channel",
+        choices=CHANNELS,
+        default="force",
+        help="force: d acts on the cart like u (SPEC §1); cart: eq. (3) as printed",
+    )
+    p.add_argument(
+        "--known-plant", action="store_true", help="give the controller the true plant parameters"
+    )
+    p.add_argument("--float32", action="store_true", help="run in float32")
+    p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    p.add_argument("--plot", metavar="FILE.png", help="write the four-panel response")
+    p.set_defaults(func=run)
+
+
+def _spec(args):
+    from ipcjax.control.registry import ControllerSpec, entry
+
+    takes = entry(args.controller).options
+    options = {}
+    for option, flag in OPTION_FLAGS.items():
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if option not in takes:
+            flags = ", ".join(OPTION_FLAGS[o] for o in takes) or "none"
+            raise ValueError(
+                f"{flag} {value}: controller {args.controller} does not take it "
+                f"(its options: {flags})"
+            )
+        options[option] = value
+    return ControllerSpec(args.controller, **options)
+
+
+def run(args) -> int:
+    from ipcjax import space
+    from ipcjax.api import build, evaluate
+    from ipcjax.sim import metrics
+
+    spec = _spec(args)
+    values, labels = {}, {}
+    for dest, name in SHORTCUTS.items():
+        if getattr(args, dest) is not None:
+            values[name], labels[name] = getattr(args, dest), _flag(dest)
+    for name, value in args.values:
+        values[name], labels[name] = value, f"--set {name}"
+    for flag, value in (("--dt", args.dt), ("--T", args.T)):
+        if not value > 0 or math.isinf(value):
+            raise ValueError(f"{flag} = {value:g}: must be > 0 s and finite")
+    if args.plot:
+        folder = Path(args.plot).parent
+        if not folder.is_dir():
+            raise ValueError(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
+    config, params = build(
+        spec,
+        args.scenario,
+        T=args.T,
+        dt=args.dt,
+        integrator=args.integrator,
+        substeps=args.substeps,
+        disturbance_channel=args.disturbance_channel,
+        controller_knows_plant=args.known_plant,
+        dtype="float32" if args.float32 else "float64",
+        record=args.plot is not None,
+    )
+    params = space.update(params, values, labels)
+    import jax
+
+    result = evaluate(config, params, jax.random.key(args.seed))
+    out = metrics.to_dict(result.metrics)
+    changed = ", ".join(f"{n}={v:g}" for n, v in values.items())
+    header = f"controller {spec.label}  scenario {args.scenario}  seed {args.seed}" + (
+        f"  set {changed}" if changed else ""
+    )
+    if args.plot:
+        from ipcjax.figures.response import response_figure
+
+        fig = response_figure(
+            result.trajectory,
+            spec.label,
+            out["failed"],
+            out["failure_time"] or math.inf,
+            header.replace("  ", ", "),
+        )
+        fig.savefig(args.plot, dpi=120)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(header)
+        for key, value in out.items():
+            shown = (
+                "n/a"
+                if value is None
+                else (f"{value:.6g}" if isinstance(value, float) else str(value))
+            )
+            print(f"  {key:<22}{shown}")
+    if args.plot:  # on stderr with --json, so stdout stays one JSON object
+        print(f"wrote {args.plot}", file=sys.stderr if args.json else sys.stdout)
+    return 0

@@ -1,0 +1,55 @@
+"""Extreme learning machine disturbance estimator (SPEC §5; paper eqs. 11-16, 35-41).
+
+A single hidden layer of ``N`` sigmoid nodes (eq. 35) with random, fixed input weights
+``gamma ~ U[-1, 1]^(N x 4)`` and biases ``alpha ~ U[0, 1]^N`` drawn from the rollout's own
+PRNG key; only the output weights ``beta_hat`` adapt, online, by forward Euler once per
+sample. Pure ``init`` / ``update`` pair in the optax manner: settings are arguments, the
+state is a NamedTuple (it is the ELM controllers' state in the scan carry).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ipcjax._ordered import ordered_sum
+
+__all__ = ["ElmState", "init", "hidden", "estimate", "update"]
+
+
+class ElmState(NamedTuple):
+    """The network: random fixed features and adapted output weights."""
+
+    gamma: jax.Array  # shape=(N, 4): input weights, U[-1, 1], fixed
+    alpha: jax.Array  # shape=(N,): biases, U[0, 1], fixed
+    beta: jax.Array  # shape=(N,): output weights beta_hat, start at 0, adapted
+
+
+def init(key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None) -> ElmState:
+    """Draw the features from ``key`` and start ``beta_hat(0) = 0``."""
+    dtype = dtype or jnp.result_type(float)
+    k_gamma, k_alpha = jax.random.split(key)
+    gamma = jax.random.uniform(k_gamma, (n_hidden, n_inputs), dtype, -1.0, 1.0)
+    alpha = jax.random.uniform(k_alpha, (n_hidden,), dtype, 0.0, 1.0)
+    return ElmState(gamma, alpha, jnp.zeros(n_hidden, dtype))
+
+
+def hidden(state: ElmState, x: jax.Array) -> jax.Array:
+    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``."""
+    return jax.nn.sigmoid(ordered_sum(state.gamma * x) + state.alpha)
+
+
+def estimate(state: ElmState, H: jax.Array) -> jax.Array:
+    """Network output ``H . beta_hat`` (eq. 36)."""
+    return ordered_sum(H * state.beta)
+
+
+def update(state: ElmState, H: jax.Array, rate: jax.Array, dt) -> ElmState:
+    """One forward-Euler step of ``beta_hat_dot = rate * H`` over ``dt`` (s).
+
+    ``rate`` is ``eta (g1 + mu g2) S`` for the Lyapunov law and ``eta psi1 |S|`` for the
+    paper's eq. (41) (see :mod:`ipcjax.control.smc`).
+    """
+    return state._replace(beta=state.beta + dt * rate * H)

@@ -1,0 +1,298 @@
+"""The controllers by name: each name, its factory, its static options and its gains.
+
+A :class:`ControllerSpec` (a name and its static options, hashable) is what a
+:class:`~ipcjax.sim.params.SimConfig` holds; :func:`make` turns it into the
+:class:`~ipcjax.control.base.Controller` the simulator runs. Everything that depends on
+*which* controller it is -- its gains family, whether it draws from a PRNG key, which
+options it takes -- is looked up here, and nowhere else.
+
+Adding a controller takes one module and one call::
+
+    ipcjax.register("pdi", make_pdi, gains=PdiGains, description="PD with integral action")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any
+
+from ipcjax.control.base import Controller
+from ipcjax.control.gains import (
+    ElmHnftsmGains,
+    ElmHntsmGains,
+    HnftsmGains,
+    HntsmGains,
+    HsmcGains,
+    LqrGains,
+)
+from ipcjax.control.lqr import lqr
+from ipcjax.control.smc import COMPOSITIONS, ELM_LAWS, SWITCHINGS, hierarchical_smc
+
+__all__ = [
+    "Option",
+    "Entry",
+    "ControllerSpec",
+    "register",
+    "unregister",
+    "registered",
+    "entry",
+    "option_names",
+    "spec_label",
+    "make",
+    "CONTROLLERS",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Option:
+    """A static option of a controller factory: its default, and the allowed values
+    (``choices``) or a check with the text of the allowed range."""
+
+    default: Any
+    choices: tuple | None = None
+    check: Callable[[Any], bool] | None = None
+    allowed: str = ""
+    doc: str = ""
+
+    def validate(self, name: str, value) -> None:
+        if self.choices is not None and value not in self.choices:
+            shown = ", ".join(str(c) for c in self.choices)
+            raise ValueError(f"{name} = {value!r}: must be one of {shown}")
+        if self.check is not None and not self.check(value):
+            raise ValueError(f"{name} = {value!r}: must be {self.allowed}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    """A registered controller."""
+
+    name: str
+    factory: Callable[..., Controller]
+    gains: type
+    options: dict[str, Option]
+    uses_key: bool
+    description: str
+
+
+_REGISTRY: dict[str, Entry] = {}
+
+
+def register(
+    name: str,
+    factory: Callable[..., Controller],
+    *,
+    gains: type,
+    options: dict[str, Option] | None = None,
+    uses_key: bool = False,
+    description: str = "",
+) -> Entry:
+    """Make ``name`` a controller that sweeps, the command line and the tuner can use.
+
+    Args:
+        name: the controller's name (``--controller NAME``).
+        factory: ``factory(**options) -> Controller``.
+        gains: its parameter pytree class (its defaults are the default gains; every field
+            is named ``gains.<field>`` in the parameter space).
+        options: static options of the factory, by keyword.
+        uses_key: whether ``init`` draws from the rollout's PRNG key (sweeps then run
+            several seeds per point).
+        description: one line for ``ipcjax params`` and ``--help``.
+    """
+    if name in _REGISTRY:
+        raise ValueError(f"controller {name!r} is already registered")
+    e = Entry(name, factory, gains, dict(options or {}), uses_key, description)
+    _REGISTRY[name] = e
+    return e
+
+
+def unregister(name: str) -> None:
+    """Remove a controller registered with :func:`register` (tests use this)."""
+    _REGISTRY.pop(name, None)
+    make.cache_clear()
+
+
+def registered() -> tuple[str, ...]:
+    """Every controller name, in registration order."""
+    return tuple(_REGISTRY)
+
+
+def option_names() -> tuple[str, ...]:
+    """Every static option any registered controller takes (the option columns of tables)."""
+    out: list[str] = []
+    for e in _REGISTRY.values():
+        out.extend(k for k in e.options if k not in out)
+    return tuple(out)
+
+
+def _present(value) -> bool:
+    """False for the missing values a table holds: None, NaN, pandas.NA."""
+    if value is None:
+        return False
+    try:
+        return bool(value == value)
+    except TypeError:  # pandas.NA refuses to be a bool
+        return False
+
+
+def spec_label(name: str, options: dict) -> str:
+    """Legend text for a controller and its options (missing options skipped); works for
+    names no longer registered, as a saved table may hold them."""
+    given = {k: v for k, v in options.items() if _present(v)}
+    try:
+        return ControllerSpec(name, **given).label
+    except ValueError:
+        shown = ", ".join(f"{k} {v}" for k, v in given.items())
+        return name + (f" ({shown})" if shown else "")
+
+
+def entry(name: str) -> Entry:
+    if name not in _REGISTRY:
+        raise ValueError(f"controller = {name!r}: must be one of {', '.join(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+class ControllerSpec:
+    """A controller's static structure: its name and every option (defaults filled in).
+
+    Hashable, so it can sit in a jit-static :class:`~ipcjax.sim.params.SimConfig`; options
+    read as attributes (``spec.composition``). Options a controller does not take are
+    refused, so a spec never carries a setting that does nothing.
+    """
+
+    __slots__ = ("name", "options")
+
+    def __init__(self, name: str = "elm-hnftsm", **options):
+        e = entry(name)
+        for key in options:
+            if key not in e.options:
+                takes = ", ".join(e.options) or "none"
+                raise ValueError(f"controller {name} has no option {key!r} (its options: {takes})")
+        filled = {}
+        for key, opt in e.options.items():
+            value = options.get(key, opt.default)
+            opt.validate(key, value)
+            filled[key] = value
+        object.__setattr__(self, "name", name)
+        object.__setattr__(self, "options", tuple(filled.items()))
+
+    def __setattr__(self, key, value):
+        raise AttributeError("ControllerSpec is immutable")
+
+    def __getattr__(self, key):
+        for k, v in object.__getattribute__(self, "options"):
+            if k == key:
+                return v
+        raise AttributeError(f"controller {self.name} has no option {key!r}")
+
+    def __eq__(self, other):
+        return isinstance(other, ControllerSpec) and (self.name, self.options) == (
+            other.name,
+            other.options,
+        )
+
+    def __hash__(self):
+        return hash((self.name, self.options))
+
+    def __repr__(self):
+        opts = "".join(f", {k}={v!r}" for k, v in self.options)
+        return f"ControllerSpec({self.name!r}{opts})"
+
+    def __reduce__(self):
+        return (_spec_from_items, (self.name, self.options))
+
+    @property
+    def entry(self) -> Entry:
+        return entry(self.name)
+
+    @property
+    def uses_key(self) -> bool:
+        return self.entry.uses_key
+
+    def option_dict(self) -> dict:
+        return dict(self.options)
+
+    def replace(self, **options) -> ControllerSpec:
+        return ControllerSpec(self.name, **{**self.option_dict(), **options})
+
+    @property
+    def label(self) -> str:
+        """The name, with the options that differ from their defaults (for legends)."""
+        e = self.entry
+        changed = [f"{k} {v}" for k, v in self.options if v != e.options[k].default]
+        return self.name + (f" ({', '.join(changed)})" if changed else "")
+
+
+def _spec_from_items(name, options):
+    return ControllerSpec(name, **dict(options))
+
+
+@functools.cache
+def make(spec: ControllerSpec) -> Controller:
+    """The :class:`Controller` of a spec (one object per spec, so jit caches are shared)."""
+    return spec.entry.factory(**spec.option_dict())
+
+
+# --- the paper's five controllers (SPEC §6) and the LQR baseline --------------------------
+
+_COMPOSITION = Option(
+    "hierarchical", COMPOSITIONS, doc="SPEC §4 law, or eqs. (27)-(29), (34) as printed"
+)
+_SWITCHING = Option("sat", SWITCHINGS, doc="sat(S/phi) (Remark 2) or sign(S) (eq. 34)")
+_ELM_LAW = Option("lyapunov", ELM_LAWS, doc="SPEC §5 law, or eqs. (37), (38), (41) as printed")
+_N_HIDDEN = Option(
+    20,
+    check=lambda n: isinstance(n, int) and not isinstance(n, bool) and n >= 1,
+    allowed="an integer >= 1",
+    doc="ELM hidden nodes N (paper: 20)",
+)
+_SMC_OPTIONS = {"composition": _COMPOSITION, "switching": _SWITCHING}
+_ELM_OPTIONS = {**_SMC_OPTIONS, "elm_law": _ELM_LAW, "n_hidden": _N_HIDDEN}
+
+register(
+    "hsmc",
+    hierarchical_smc,
+    gains=HsmcGains,
+    options=_SMC_OPTIONS,
+    description="hierarchical SMC, linear surfaces (eq. 55)",
+)
+register(
+    "hntsm",
+    hierarchical_smc,
+    gains=HntsmGains,
+    options=_SMC_OPTIONS,
+    description="hierarchical nonsingular terminal SMC (eq. 56, SPEC §3)",
+)
+register(
+    "elm-hntsm",
+    hierarchical_smc,
+    gains=ElmHntsmGains,
+    options=_ELM_OPTIONS,
+    uses_key=True,
+    description="HNTSM with the ELM disturbance estimator (SPEC §5)",
+)
+register(
+    "hnftsm",
+    hierarchical_smc,
+    gains=HnftsmGains,
+    options=_SMC_OPTIONS,
+    description="hierarchical nonsingular fast terminal SMC (eqs. 23-24)",
+)
+register(
+    "elm-hnftsm",
+    hierarchical_smc,
+    gains=ElmHnftsmGains,
+    options=_ELM_OPTIONS,
+    uses_key=True,
+    description="the paper's proposed controller: HNFTSM with the ELM estimator",
+)
+register(
+    "lqr",
+    lqr,
+    gains=LqrGains,
+    description="LQR on the linearisation at upright, nominal model (baseline, SPEC §6)",
+)
+
+# The names registered by the library itself, in SPEC §6 order.
+CONTROLLERS = registered()

@@ -1,0 +1,21 @@
+"""Simulation: the closed-loop rollout (SPEC §2), its online metrics (§8) and batches in
+fixed-width lane blocks."""
+
+from ipcjax.sim.batch import batch_metrics, single_metrics
+from ipcjax.sim.metrics import METRIC_NAMES, Metrics
+from ipcjax.sim.params import Settling, SimConfig, SimParams, n_steps_for
+from ipcjax.sim.rollout import RolloutResult, Trajectory, rollout
+
+__all__ = [
+    "METRIC_NAMES",
+    "Metrics",
+    "RolloutResult",
+    "Settling",
+    "SimConfig",
+    "SimParams",
+    "Trajectory",
+    "batch_metrics",
+    "n_steps_for",
+    "rollout",
+    "single_metrics",
+]

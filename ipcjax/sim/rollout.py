@@ -1,0 +1,173 @@
+"""The closed loop: one ``lax.scan`` over control samples (SPEC §2).
+
+Per sample ``k`` (time ``t_k = k dt``):
+
+1. fold the state ``x_k`` into the metrics;
+2. the controller's ``step`` gives ``u_k`` from ``x_k`` (held over the sample) and its
+   next state; ``d_k = d(t_k)``;
+3. integrate the plant over ``[t_k, t_k + dt]`` (:func:`ipcjax.model.integrate`);
+4. check ``x_(k+1)`` (:func:`ipcjax.model.failure`): a failure at ``t_(k+1)`` freezes the
+   state at ``x_k``, the controller's state with it, and sets ``u = 0`` from then on, so
+   nothing non-finite spreads through a batch.
+
+The controller's state rides in the carry untouched by anything but its own ``step``.
+Precision: importing :mod:`ipcjax` turns on ``jax_enable_x64`` (float64 by default);
+``SimConfig(dtype="float32")`` casts every parameter and runs the loop in float32.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ipcjax.control.base import Model
+from ipcjax.control.registry import make
+from ipcjax.model.failure import failure
+from ipcjax.model.integrate import integrate
+from ipcjax.model.scenarios import disturbance, initial_state
+from ipcjax.sim import metrics as metrics_lib
+from ipcjax.sim.params import SimConfig, SimParams
+
+__all__ = ["Trajectory", "RolloutResult", "rollout", "true_plant", "controller_model"]
+
+
+class Trajectory(NamedTuple):
+    """Recorded samples ``k = 0 .. n-1`` (only with ``SimConfig(record=True)``)."""
+
+    t: jax.Array  # shape=(n,), s
+    state: jax.Array  # shape=(n, 4), [m, m/s, rad, rad/s]
+    u: jax.Array  # shape=(n,), N
+    d: jax.Array  # shape=(n,), N, true disturbance force
+    info: Any  # the controller's info per sample (ControlInfo: S, d_hat), leaves shape=(n,)
+
+    @property
+    def S(self):
+        return self.info.S
+
+    @property
+    def d_hat(self):
+        return self.info.d_hat
+
+
+class RolloutResult(NamedTuple):
+    metrics: metrics_lib.Metrics
+    trajectory: Trajectory | None
+
+
+class _Carry(NamedTuple):
+    state: jax.Array  # shape=(4,)
+    controller: Any  # the controller's own state
+    acc: metrics_lib.Accumulator
+    failed: jax.Array  # shape=(), bool
+    failure_time: jax.Array  # shape=(), s
+    failure_reason: jax.Array  # shape=(), int32
+
+
+def true_plant(params: SimParams):
+    """The plant the rollout integrates: the nominal one scaled by the scenario (SPEC §7)."""
+    sc = params.scenario
+    return params.plant.scaled(sc.cart_mass_scale, sc.pole_mass_scale)
+
+
+def controller_model(config: SimConfig, params: SimParams) -> Model:
+    """What the controller knows: nominal plant unless it knows the true one (SPEC §1)."""
+    plant = true_plant(params) if config.controller_knows_plant else params.plant
+    zero = jnp.zeros_like(params.dt)
+    reference = jnp.stack([params.scenario.x_ref, zero, zero, zero])
+    return Model(plant=plant, dt=params.dt, reference=reference)
+
+
+def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
+    """Simulate one closed-loop rollout and return its SPEC §8 metrics.
+
+    Args:
+        config: static structure.
+        params: traced parameters (every leaf may be batched with ``vmap``).
+        key: PRNG key of this rollout (the ELM draws its features from it; unused by
+            controllers that take no key).
+
+    Returns:
+        :class:`RolloutResult`; ``trajectory`` is ``None`` unless ``config.record``.
+    """
+    dtype = jnp.dtype(config.dtype)
+    params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
+    controller = make(config.controller)
+    sc, dt = params.scenario, params.dt
+    plant = true_plant(params)
+    model = controller_model(config, params)
+    gains = params.gains
+
+    x0 = initial_state(sc, dtype)
+    failed0, reason0 = failure(x0, params.limits)
+    carry = _Carry(
+        state=jnp.where(jnp.isfinite(x0), x0, 0.0),
+        controller=controller.init(gains, model, key),
+        acc=metrics_lib.init(dtype),
+        failed=failed0,
+        failure_time=jnp.zeros((), dtype),
+        failure_reason=reason0,
+    )
+    bands = params.settling
+
+    def step(carry: _Carry, k):
+        t = k.astype(dtype) * dt
+        alive = ~carry.failed
+        x = carry.state
+        acc = metrics_lib.add_state(
+            carry.acc, alive, t, x[0] - sc.x_ref, x[2], bands.band_x, bands.band_theta
+        )
+        u, ctrl, info = controller.step(gains, model, carry.controller, x, t)
+        u = jnp.where(alive, u, 0.0)
+        d = disturbance(sc, t)
+        d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
+        acc = metrics_lib.add_control(acc, alive, u, d_hat - d)
+
+        candidate = integrate(
+            plant,
+            x,
+            u,
+            d,
+            dt,
+            method=config.integrator,
+            substeps=config.substeps,
+            channel=config.disturbance_channel,
+        )
+        bad, reason = failure(candidate, params.limits)
+        fails_now = alive & bad
+        keep = carry.failed | fails_now
+        new = _Carry(
+            state=jnp.where(keep, x, candidate),
+            controller=jax.tree.map(
+                lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl
+            ),
+            acc=acc,
+            failed=keep,
+            failure_time=jnp.where(fails_now, t + dt, carry.failure_time),
+            failure_reason=jnp.where(fails_now, reason, carry.failure_reason),
+        )
+        record = Trajectory(t, x, u, d, info) if config.record else None
+        return new, record
+
+    steps = jnp.arange(config.n_steps)
+    carry, trajectory = jax.lax.scan(step, carry, steps)
+    t_end = jnp.asarray(config.n_steps, dtype) * dt
+    acc = metrics_lib.add_state(
+        carry.acc,
+        ~carry.failed,
+        t_end,
+        carry.state[0] - sc.x_ref,
+        carry.state[2],
+        bands.band_x,
+        bands.band_theta,
+    )
+    m = metrics_lib.finalize(
+        acc,
+        dt,
+        carry.failed,
+        carry.failure_time,
+        carry.failure_reason,
+        controller.estimates_disturbance,
+    )
+    return RolloutResult(m, trajectory)

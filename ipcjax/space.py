@@ -1,0 +1,227 @@
+"""The named parameter space: every traced number of a rollout by a stable dotted name.
+
+- ``plant.m``, ``plant.M``, ``plant.L``, ``plant.g``: the nominal plant (Table 1),
+  :class:`~ipcjax.model.plant.PlantParams`;
+- ``gains.<field>`` (``gains.k1``, ``gains.zeta2``, ``gains.eta`` ...): the controller's
+  gains, declared by its family in :mod:`ipcjax.control.gains`;
+- ``cart_mass_scale``, ``shock_amplitude``, ``theta0`` ...: the scenario (SPEC §7),
+  :class:`~ipcjax.model.scenarios.Scenario`; ``mass_scale`` (derived) sets both mass
+  scales;
+- ``dt``: the sample time; ``limits.theta_fail``, ``limits.x_fail``: failure limits
+  (SPEC §2); ``settling.band_x``, ``settling.band_theta``: settling bands (SPEC §8).
+
+Each name is declared once, on its pytree field (:func:`ipcjax._pytree.param`: unit, range,
+description); the command line (``--set NAME=VALUE``, ``ipcjax params``), sweep axes, the
+columns of the rollout tables and the axis labels of the figures all read it from here.
+Setting a value never re-traces: :func:`set` replaces a leaf, which may be a traced value
+or a batch (a sweep sets whole columns at once).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from collections.abc import Mapping
+
+import numpy as np
+
+from ipcjax._pytree import Range, check, is_concrete, param_specs, positive
+from ipcjax.control.registry import ControllerSpec, entry, registered
+from ipcjax.model.failure import Limits
+from ipcjax.model.plant import PlantParams
+from ipcjax.model.scenarios import Scenario
+from ipcjax.sim.params import Settling, SimParams
+
+__all__ = ["ParamInfo", "names", "info", "label", "get", "set", "update", "default_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamInfo:
+    """One named number."""
+
+    name: str
+    unit: str
+    default: float
+    range: Range
+    doc: str
+    group: str  # plant | gains | scenario | sample | limits | settling | derived
+    path: tuple[str, ...]  # attributes from SimParams to the leaf; () for a derived name
+    sets: tuple[str, ...] = ()  # a derived name: the names it sets
+
+    @property
+    def allowed(self) -> str:
+        return self.range.text(self.unit)
+
+    @property
+    def label(self) -> str:
+        """``"name (unit)"``, for axis labels."""
+        return f"{self.name} ({self.unit})" if self.unit and self.unit != "1" else self.name
+
+
+def _group(cls, group: str, path: tuple[str, ...]) -> dict[str, ParamInfo]:
+    out = {}
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    for field, spec in param_specs(cls).items():
+        name = cls.prefix + field
+        out[name] = ParamInfo(
+            name, spec.unit, defaults[field], spec.range, spec.doc, group, path + (field,)
+        )
+    return out
+
+
+_DERIVED = {
+    "mass_scale": ParamInfo(
+        "mass_scale",
+        "x nominal",
+        1.0,
+        positive(),
+        "scales the cart and the pendulum mass together (the paper's 'up to 300 %')",
+        "derived",
+        (),
+        sets=("cart_mass_scale", "pole_mass_scale"),
+    )
+}
+
+
+def _common() -> dict[str, ParamInfo]:
+    out = {}
+    out.update(_group(PlantParams, "plant", ("plant",)))
+    out.update(_group(Scenario, "scenario", ("scenario",)))
+    out.update(_DERIVED)
+    out.update(_group(SimParams, "sample", ()))
+    out.update(_group(Limits, "limits", ("limits",)))
+    out.update(_group(Settling, "settling", ("settling",)))
+    return out
+
+
+def _gains_cls(controller) -> type:
+    name = controller.name if isinstance(controller, ControllerSpec) else controller
+    return entry(name).gains
+
+
+def names(controller: str | ControllerSpec | None = None) -> dict[str, ParamInfo]:
+    """Every name a rollout of ``controller`` has, in a stable order (its gains first).
+
+    Without a controller: every name but the gains.
+    """
+    common = _common()
+    if controller is None:
+        return common
+    return {**_group(_gains_cls(controller), "gains", ("gains",)), **common}
+
+
+def _unknown(name: str, known) -> ValueError:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ValueError(f"parameter {name!r}: unknown{hint}; `ipcjax params` lists every name")
+
+
+def info(name: str, controller: str | ControllerSpec | None = None) -> ParamInfo:
+    """The declaration of ``name``. A ``gains.*`` name without a controller is looked up in
+    every registered controller's gains (the first that has it)."""
+    if controller is not None:
+        known = names(controller)
+        if name in known:
+            return known[name]
+        if name.startswith("gains."):
+            cls = _gains_cls(controller)
+            takes = ", ".join(cls.prefix + f for f in param_specs(cls))
+            cname = controller.name if isinstance(controller, ControllerSpec) else controller
+            raise ValueError(f"{name}: controller {cname} has no such gain (its gains: {takes})")
+        raise _unknown(name, known)
+    common = _common()
+    if name in common:
+        return common[name]
+    every = dict(common)
+    for c in registered():
+        for n, i in _group(entry(c).gains, "gains", ("gains",)).items():
+            every.setdefault(n, i)
+    if name in every:
+        return every[name]
+    raise _unknown(name, every)
+
+
+def label(name: str, controllers=()) -> str:
+    """Axis label ``"name (unit)"``; a gain whose unit differs between the given
+    controllers' families shows each unit."""
+    units = []
+    for c in controllers or (None,):
+        try:
+            u = info(name, c).unit
+        except ValueError:
+            continue
+        if u not in units:
+            units.append(u)
+    units = [u for u in units if u and u != "1"]
+    return f"{name} ({' | '.join(units)})" if units else name
+
+
+def _leaf(params: SimParams, path):
+    obj = params
+    for attr in path:
+        obj = getattr(obj, attr)
+    return obj
+
+
+def _replace(obj, path, value):
+    if len(path) == 1:
+        return dataclasses.replace(obj, **{path[0]: value})
+    child = getattr(obj, path[0])
+    return dataclasses.replace(obj, **{path[0]: _replace(child, path[1:], value)})
+
+
+def _resolve(params: SimParams, name: str) -> ParamInfo:
+    if name.startswith("gains."):
+        cls = type(params.gains)
+        field = name[len("gains.") :]
+        specs = param_specs(cls)
+        if field not in specs:
+            takes = ", ".join(cls.prefix + f for f in specs)
+            owners = [c for c in registered() if entry(c).gains is cls]
+            whose = f"controller {owners[0]}" if owners else cls.__name__
+            raise ValueError(f"{name}: {whose} has no such gain (its gains: {takes})")
+        return _group(cls, "gains", ("gains",))[name]
+    common = _common()
+    if name not in common:
+        return info(name)  # raises with a hint, or finds it among other gains
+    return common[name]
+
+
+def get(params: SimParams, name: str):
+    """The value of ``name`` in ``params`` (for ``mass_scale``: the common scale)."""
+    i = _resolve(params, name)
+    if i.sets:
+        values = [get(params, n) for n in i.sets]
+        if is_concrete(values) and not all(np.array_equal(values[0], v) for v in values[1:]):
+            raise ValueError(f"{name} is not defined here: {', '.join(i.sets)} differ")
+        return values[0]
+    return _leaf(params, i.path)
+
+
+def set(params: SimParams, name: str, value, label: str | None = None) -> SimParams:
+    """``params`` with ``name`` set to ``value`` (a number, an array of a batch, a tracer).
+
+    A concrete value is checked against the name's declared range; the message names
+    ``label`` (what the user typed: ``--mass-scale``, a TOML key) or else ``name``.
+    """
+    i = _resolve(params, name)
+    if is_concrete(value):
+        check(label or name, value, i.range.contains, i.allowed)
+    if i.sets:
+        for n in i.sets:
+            params = set(params, n, value, label or name)
+        return params
+    return _replace(params, i.path, value)
+
+
+def update(params: SimParams, values: Mapping[str, object], labels=None) -> SimParams:
+    """:func:`set` for each ``name: value`` (``labels``: name -> what the user typed)."""
+    labels = labels or {}
+    for name, value in values.items():
+        params = set(params, name, value, labels.get(name))
+    return params
+
+
+def default_params(controller: str | ControllerSpec) -> SimParams:
+    """Table 1 plant, the controller's Table 2 gains, the nominal scenario."""
+    return SimParams(gains=_gains_cls(controller)())

@@ -1,0 +1,373 @@
+"""Experiment designs for Monte Carlo sweeps: axes x controllers x seeds.
+
+A :class:`SweepDesign` names axes over any traced number of the parameter space
+(:mod:`ipcjax.space`: ``mass_scale``, ``shock_amplitude``, ``gains.eta``, ``plant.L`` ...),
+how to fill them (full grid, uniform random, Latin hypercube, Sobol; all seeded), fixed
+values for other names, the controllers to compare (crossed with the compositions, ELM
+laws and switchings they take) and how many seeds per point. :func:`rollout_table`
+expands it into one row per rollout. Designs come from Python or from a TOML file
+(:func:`load_design`); both are checked here, once, with messages naming the key.
+
+Seeds: controllers that draw from a PRNG key (the ELM ones) run seeds ``0 .. seeds-1`` at
+every point; the others are deterministic, so they run once per point (seed 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.stats import qmc
+
+from ipcjax import space
+from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry, registered
+from ipcjax.model.scenarios import SCENARIOS
+
+__all__ = [
+    "Axis",
+    "SweepDesign",
+    "KINDS",
+    "load_design",
+    "design_from_dict",
+    "rollout_table",
+    "option_columns",
+]
+
+KINDS = ("grid", "random", "lhs", "sobol")
+# design field -> controller option it crosses (applies to controllers that take it)
+_OPTION_LISTS = {"compositions": "composition", "elm_laws": "elm_law", "switchings": "switching"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One swept name: explicit ``values``, or a range ``[low, high]``.
+
+    For a grid, a range needs ``num`` points (``log=True``: geometric spacing); random
+    designs draw in ``[low, high]`` (uniformly, or log-uniformly with ``log=True``).
+    """
+
+    name: str
+    low: float | None = None
+    high: float | None = None
+    num: int | None = None
+    values: tuple[float, ...] | None = None
+    log: bool = False
+
+    def __post_init__(self):
+        where = f"axis {self.name}"
+        try:
+            decl = space.info(self.name)
+        except ValueError as exc:
+            raise ValueError(f"axis {self.name!r}: {str(exc).split(': ', 1)[1]}") from None
+        if self.values is not None:
+            vals = np.asarray(self.values, float)
+            if vals.size == 0:
+                raise ValueError(f"{where}: values = []: must not be empty")
+            object.__setattr__(self, "values", tuple(float(v) for v in vals.ravel()))
+            bad = [v for v in self.values if not decl.range.contains(v)]
+            if bad:
+                raise ValueError(f"{where}: value {bad[0]:g}: must be {decl.allowed}")
+            return
+        if self.low is None or self.high is None:
+            raise ValueError(f"{where}: needs values = [...] or low and high")
+        for end in ("low", "high"):
+            v = float(getattr(self, end))
+            if not decl.range.contains(v):
+                raise ValueError(f"{where}: {end} = {v:g}: must be {decl.allowed}")
+        if not self.high > self.low:
+            raise ValueError(
+                f"{where}: range [{self.low:g}, {self.high:g}] is empty "
+                "or reversed: high must be > low"
+            )
+        if self.log and self.low <= 0:
+            raise ValueError(f"{where}: log = true needs low > 0, got {self.low:g}")
+        if self.num is not None and not (
+            isinstance(self.num, int) and not isinstance(self.num, bool) and self.num >= 1
+        ):
+            raise ValueError(f"{where}: num = {self.num!r}: must be an integer >= 1")
+
+    def grid(self) -> np.ndarray:
+        if self.values is not None:
+            return np.asarray(self.values)
+        if self.num is None:
+            raise ValueError(f"axis {self.name}: a grid needs num (or values)")
+        spacing = np.geomspace if self.log else np.linspace
+        return spacing(self.low, self.high, self.num)
+
+    def scale(self, unit: np.ndarray) -> np.ndarray:
+        """Map samples in [0, 1) onto the axis."""
+        if self.values is not None:
+            idx = np.minimum((unit * len(self.values)).astype(int), len(self.values) - 1)
+            return np.asarray(self.values)[idx]
+        if self.log:
+            return np.exp(np.log(self.low) + unit * (np.log(self.high) - np.log(self.low)))
+        return self.low + unit * (self.high - self.low)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepDesign:
+    """A full experiment.
+
+    Attributes:
+        axes: the swept names.
+        controllers: controller names (SPEC §6, or any registered one).
+        kind: ``grid`` (full factorial), ``random`` (uniform), ``lhs`` or ``sobol``.
+        n_points: number of points for the random kinds (Sobol: a power of 2 is balanced).
+        seeds: seeds per point for controllers that draw from a key (>= 1).
+        scenario: the preset the axes modify (SPEC §7).
+        compositions, elm_laws, switchings: crossed with the controllers that take them.
+        T, dt: horizon and sample time, s.
+        design_seed: seed of the random designs.
+        values: fixed values of other names (``{"plant.L": 0.2}``), applied before the axes.
+    """
+
+    axes: tuple[Axis, ...]
+    controllers: tuple[str, ...] = CONTROLLERS
+    kind: str = "grid"
+    n_points: int | None = None
+    seeds: int = 16
+    scenario: str = "nominal"
+    compositions: tuple[str, ...] = ("hierarchical",)
+    elm_laws: tuple[str, ...] = ("lyapunov",)
+    switchings: tuple[str, ...] = ("sat",)
+    T: float = 10.0
+    dt: float = 1e-3
+    design_seed: int = 0
+    values: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in ("axes", "controllers", *_OPTION_LISTS):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        object.__setattr__(self, "values", {k: float(v) for k, v in dict(self.values).items()})
+        if not self.axes:
+            raise ValueError("axes: at least one axis is needed")
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"axes = {names}: each axis may appear once")
+        both = set(names) & set(self.values)
+        if both:
+            raise ValueError(f"{sorted(both)[0]} is both an axis and a fixed value: use one")
+        sets = {n: set(space.info(n).sets or (n,)) for n in names + list(self.values)}
+        for a, b in itertools.combinations(sets, 2):
+            if sets[a] & sets[b]:
+                raise ValueError(f"{a} and {b} both set {sorted(sets[a] & sets[b])[0]}: use one")
+        if not self.controllers:
+            raise ValueError("controllers = []: must name at least one controller")
+        for c in self.controllers:
+            entry(c)  # raises for an unknown name
+        for field, option in _OPTION_LISTS.items():
+            vals = getattr(self, field)
+            if not vals:
+                raise ValueError(f"{field} = []: must not be empty")
+            owners = [entry(c).options[option] for c in registered() if option in entry(c).options]
+            for v in vals:
+                if owners:
+                    owners[0].validate(option, v)
+        if self.kind not in KINDS:
+            raise ValueError(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
+        if self.kind != "grid":
+            if not (isinstance(self.n_points, int) and self.n_points >= 1):
+                raise ValueError(
+                    f"n_points = {self.n_points!r}: a {self.kind} design needs an integer >= 1"
+                )
+            for a in self.axes:
+                if a.values is None and a.num is not None:
+                    raise ValueError(
+                        f"axis {a.name}: num applies to grids; a {self.kind} design uses n_points"
+                    )
+        else:
+            for a in self.axes:
+                a.grid()  # raises if a range has no num
+        if not (isinstance(self.seeds, int) and self.seeds >= 1):
+            raise ValueError(f"seeds = {self.seeds!r}: must be an integer >= 1")
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt = {self.dt!r}: must be > 0 s")
+        if not (math.isfinite(self.T) and self.T >= self.dt):
+            raise ValueError(f"T = {self.T!r}: must be >= dt = {self.dt:g} s")
+        for spec in self.structures():
+            for n in names + list(self.values):
+                space.info(n, spec)  # raises if this controller has no such name
+
+    def points(self) -> pd.DataFrame:
+        """The design points, one column per axis."""
+        names = [a.name for a in self.axes]
+        if self.kind == "grid":
+            grid = list(itertools.product(*(a.grid() for a in self.axes)))
+            return pd.DataFrame(grid, columns=names)
+        d = len(self.axes)
+        if self.kind == "random":
+            unit = np.random.default_rng(self.design_seed).random((self.n_points, d))
+        elif self.kind == "lhs":
+            unit = qmc.LatinHypercube(d=d, seed=self.design_seed).random(self.n_points)
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # balance: see sobol_warning
+                unit = qmc.Sobol(d=d, scramble=True, seed=self.design_seed).random(self.n_points)
+        return pd.DataFrame({a.name: a.scale(unit[:, i]) for i, a in enumerate(self.axes)})
+
+    def structures(self) -> list[ControllerSpec]:
+        """Every controller structure in the design (one compilation each)."""
+        out = []
+        for name in self.controllers:
+            takes = entry(name).options
+            crossed = [
+                [(option, v) for v in getattr(self, field)]
+                for field, option in _OPTION_LISTS.items()
+                if option in takes
+            ]
+            for combo in itertools.product(*crossed):
+                out.append(ControllerSpec(name, **dict(combo)))
+        return out
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["axes"] = [dataclasses.asdict(a) for a in self.axes]
+        return d
+
+    def fingerprint(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+def option_columns(structures) -> list[str]:
+    """The option columns of a rollout table: every option any of the structures takes."""
+    cols: list[str] = []
+    for spec in structures:
+        for key, _ in spec.options:
+            if key not in cols:
+                cols.append(key)
+    return cols
+
+
+def rollout_table(design: SweepDesign) -> pd.DataFrame:
+    """One row per rollout: ``rollout`` id, controller and its options (empty where a
+    controller does not take one), design ``point``, axis values, ``seed``."""
+    pts = design.points().reset_index(names="point")
+    structures = design.structures()
+    options = option_columns(structures)
+    frames = []
+    for spec in structures:
+        seeds = np.arange(design.seeds if spec.uses_key else 1)
+        block = pts.merge(pd.DataFrame({"seed": seeds}), how="cross")
+        taken = spec.option_dict()
+        for i, key in enumerate(options):
+            block.insert(i, key, pd.Series([taken.get(key)] * len(block), dtype=object))
+        block.insert(0, "controller", spec.name)
+        frames.append(block)
+    table = pd.concat(frames, ignore_index=True)
+    for key in options:  # integer options (n_hidden) as nullable integers
+        vals = table[key].dropna()
+        if len(vals) and all(isinstance(v, int) for v in vals):
+            table[key] = table[key].astype("Int64")
+    table.insert(0, "rollout", np.arange(len(table)))
+    return table
+
+
+def sobol_warning(design: SweepDesign) -> str | None:
+    """Our words for SciPy's balance warning, or ``None``."""
+    n = design.n_points
+    if design.kind == "sobol" and n is not None and n & (n - 1):
+        return f"Sobol: n_points = {n} is not a power of 2; balance is lost"
+    return None
+
+
+_TOP_KEYS = {
+    "design",
+    "controllers",
+    *_OPTION_LISTS,
+    "n_points",
+    "seeds",
+    "scenario",
+    "T",
+    "dt",
+    "design_seed",
+    "axes",
+    "set",
+}
+_AXIS_KEYS = {"low", "high", "num", "values", "log"}
+
+
+def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
+    """``{"gains": {"k1": x}}`` -> ``{"gains.k1": x}`` (TOML's ``[axes.gains.k1]``)."""
+    out = {}
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if is_leaf(value):
+            out[name] = value
+        elif isinstance(value, dict) and value:
+            out.update(_flatten(value, is_leaf, where, name + "."))
+        else:
+            raise ValueError(f"{where} {name}: must be a table with low/high/num or values")
+    return out
+
+
+def design_from_dict(raw: dict) -> SweepDesign:
+    """A design from a parsed TOML/JSON mapping (see ``examples/mass_sweep.toml``)."""
+    unknown = set(raw) - _TOP_KEYS
+    if unknown:
+        raise ValueError(
+            f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))}"
+        )
+    axes_raw = raw.get("axes")
+    if not isinstance(axes_raw, dict) or not axes_raw:
+        raise ValueError("axes: the config needs at least one [axes.NAME] table")
+    flat = _flatten(axes_raw, lambda v: isinstance(v, dict) and bool(set(v) & _AXIS_KEYS), "axis")
+    axes = []
+    for name, spec in flat.items():
+        bad = set(spec) - _AXIS_KEYS
+        if bad:
+            raise ValueError(
+                f"axis {name}: unknown key {sorted(bad)[0]!r}: allowed keys are "
+                f"{', '.join(sorted(_AXIS_KEYS))}"
+            )
+        if "values" in spec and not isinstance(spec["values"], list):
+            raise ValueError(f"axis {name}: values = {spec['values']!r}: must be a list")
+        axes.append(
+            Axis(name=name, **{k: tuple(v) if k == "values" else v for k, v in spec.items()})
+        )
+    fixed = raw.get("set", {})
+    if not isinstance(fixed, dict):
+        raise ValueError(f"set = {fixed!r}: must be a table of NAME = VALUE")
+    fixed = _flatten(fixed, lambda v: not isinstance(v, dict), "set")
+    for name, value in fixed.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"set {name} = {value!r}: must be a number")
+        decl = space.info(name)
+        if not decl.range.contains(value):
+            raise ValueError(f"set {name} = {value:g}: must be {decl.allowed}")
+    kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set")}
+    for key in ("controllers", *_OPTION_LISTS):
+        if key in kw:
+            if not isinstance(kw[key], list):
+                raise ValueError(f"{key} = {kw[key]!r}: must be a list")
+            kw[key] = tuple(kw[key])
+    for key in ("T", "dt"):
+        if key in kw:
+            if isinstance(kw[key], bool) or not isinstance(kw[key], int | float):
+                raise ValueError(f"{key} = {kw[key]!r}: must be a number (s)")
+            kw[key] = float(kw[key])
+    return SweepDesign(axes=tuple(axes), kind=raw.get("design", "grid"), values=fixed, **kw)
+
+
+def load_design(path: str | Path) -> SweepDesign:
+    """Read and check a TOML design file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"config {str(path)!r}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"config {str(path)!r}: is a folder, not a TOML file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"config {str(path)!r}: not a text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config {str(path)!r}: malformed TOML: {exc}") from None
+    return design_from_dict(raw)
