@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 
 import jax
 import numpy as np
@@ -107,12 +106,25 @@ def param(default, unit: str, doc: str, range: Range | None = None):
 
 @dataclasses.dataclass(frozen=True)
 class Constraint:
-    """A rule over several fields: ``ok(*values)`` must hold; ``allowed(*values)`` says
-    what the first field must be, given the others (for the message)."""
+    """``field > other`` between two fields of one parameter class (eq. 25's
+    ``Lambda_i > zeta_i``). Declared, not coded, so that a tuner can keep it true by
+    construction (``field = other + positive``)."""
 
-    fields: tuple[str, ...]
-    ok: Callable
-    allowed: Callable
+    field: str
+    other: str
+    note: str = ""
+
+    @property
+    def fields(self) -> tuple[str, str]:
+        return (self.field, self.other)
+
+    def ok(self, value, other):
+        return value > other
+
+    def allowed(self, prefix: str, value, other) -> str:
+        del value
+        note = f" ({self.note})" if self.note else ""
+        return f"> {prefix}{self.other} = {other:g}{note}"
 
 
 def is_concrete(value) -> bool:

@@ -30,7 +30,7 @@ from ipcjax.control.registry import ControllerSpec, entry, registered
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import Scenario
-from ipcjax.sim.params import Settling, SimParams
+from ipcjax.sim.params import Settling, SimParams, Surrogates
 
 __all__ = ["ParamInfo", "names", "info", "label", "get", "set", "update", "default_params"]
 
@@ -44,7 +44,7 @@ class ParamInfo:
     default: float
     range: Range
     doc: str
-    group: str  # plant | gains | scenario | sample | limits | settling | derived
+    group: str  # plant | gains | scenario | sample | limits | settling | surrogate | derived
     path: tuple[str, ...]  # attributes from SimParams to the leaf; () for a derived name
     sets: tuple[str, ...] = ()  # a derived name: the names it sets
 
@@ -91,6 +91,7 @@ def _common() -> dict[str, ParamInfo]:
     out.update(_group(SimParams, "sample", ()))
     out.update(_group(Limits, "limits", ("limits",)))
     out.update(_group(Settling, "settling", ("settling",)))
+    out.update(_group(Surrogates, "surrogate", ("surrogate",)))
     return out
 
 

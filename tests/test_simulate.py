@@ -215,6 +215,39 @@ def test_online_metrics_equal_metrics_of_the_recorded_trajectory():
         np.testing.assert_allclose(m.settling_time_theta, t[outside[-1]], rtol=1e-12)
 
 
+def test_smooth_surrogates_equal_their_definitions_on_the_recorded_trajectory():
+    n = 1200
+    config, params = _short(
+        "hnftsm",
+        "shock",
+        T=n * 1e-3,
+        shock_onset=0.3,
+        shock_duration=0.3,
+        shock_amplitude=4.0,
+        theta0=0.1,
+    )
+    m = jit_rollout(config, params, jax.random.key(0)).metrics
+    tr = jit_rollout(
+        dataclasses.replace(config, n_steps=n + 1, record=True), params, jax.random.key(0)
+    ).trajectory
+    t, theta, u = np.asarray(tr.t), np.asarray(tr.state[:, 2]), np.asarray(tr.u)[:n]
+    assert not bool(m.failed) and float(m.max_abs_theta) > 0.6  # past the barrier's start
+    beta = 100.0
+    soft = np.log(np.mean(np.exp(beta * np.abs(theta)))) / beta
+    np.testing.assert_allclose(m.soft_max_abs_theta, soft, rtol=1e-12)
+    assert np.max(np.abs(theta)) - np.log(n + 1) / beta <= soft <= np.max(np.abs(theta))
+    hinge = np.maximum(np.abs(theta) / 1.0 - 0.5, 0.0) / 0.5
+    np.testing.assert_allclose(m.failure_barrier, np.sum(hinge**2) * 1e-3, rtol=1e-12)
+    du = np.diff(u)
+    np.testing.assert_allclose(
+        m.chattering_smooth, np.sum(np.sqrt(du**2 + 1e-4) - 1e-2), rtol=1e-12
+    )
+    assert float(m.chattering_smooth) <= float(m.chattering)
+    np.testing.assert_allclose(
+        m.settling_surrogate_theta, np.sum(t * theta**2) / np.sum(theta**2), rtol=1e-12
+    )
+
+
 def test_settling_time_is_censored_when_outside_at_the_end():
     config, params = _short("hnftsm", T=0.05)  # far too short to settle
     m = metrics.to_dict(jit_rollout(config, params, jax.random.key(0)).metrics)

@@ -1,4 +1,5 @@
-"""Command line: ``ipcjax simulate | sweep | summarize | params`` (also ``python -m ipcjax``).
+"""Command line: ``ipcjax simulate | sweep | summarize | params | tune`` (also
+``python -m ipcjax``).
 
 Bad input never produces a traceback: every error is one line on stderr and exit status 2.
 """
@@ -14,7 +15,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> Parser:
-    from ipcjax.cli import params, simulate, sweep
+    from ipcjax.cli import params, simulate, sweep, tune
 
     parser = Parser(
         prog="ipcjax",
@@ -25,6 +26,7 @@ def build_parser() -> Parser:
     simulate.add_parser(sub)
     sweep.add_parsers(sub)
     params.add_parser(sub)
+    tune.add_parser(sub)
     return parser
 
 

@@ -88,6 +88,11 @@ def add_parser(sub) -> None:
             help=f"{decl.doc} [{decl.unit}] (sets {name})",
         )
     add_set_option(p)
+    p.add_argument(
+        "--gains",
+        metavar="FILE.json",
+        help="gains file (as `ipcjax tune` writes it) for this controller; --set wins over it",
+    )
     p.add_argument("--seed", type=int, default=0, help="PRNG seed (draws the ELM features)")
     p.add_argument("--dt", type=number, default=1e-3, help="sample time, s")
     p.add_argument("--T", type=number, default=10.0, help="horizon, s")
@@ -132,10 +137,14 @@ def _spec(args):
 def run(args) -> int:
     from ipcjax import space
     from ipcjax.api import build, evaluate
+    from ipcjax.gainsfile import read_gains
     from ipcjax.sim import metrics
 
     spec = _spec(args)
     values, labels = {}, {}
+    if args.gains:
+        _, values = read_gains(args.gains, controller=args.controller)
+        labels = {n: f"--gains {args.gains}: {n}" for n in values}
     for dest, name in SHORTCUTS.items():
         if getattr(args, dest) is not None:
             values[name], labels[name] = getattr(args, dest), _flag(dest)
@@ -165,7 +174,10 @@ def run(args) -> int:
 
     result = evaluate(config, params, jax.random.key(args.seed))
     out = metrics.to_dict(result.metrics)
-    changed = ", ".join(f"{n}={v:g}" for n, v in values.items())
+    shown = {n: v for n, v in values.items() if not labels[n].startswith("--gains")}
+    changed = ", ".join(f"{n}={v:g}" for n, v in shown.items())
+    if args.gains:
+        changed = f"gains from {args.gains}" + (f", {changed}" if changed else "")
     header = f"controller {spec.label}  scenario {args.scenario}  seed {args.seed}" + (
         f"  set {changed}" if changed else ""
     )

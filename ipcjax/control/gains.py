@@ -90,11 +90,7 @@ def _eta():
 
 
 def _lambda_above_zeta(i: int) -> Constraint:
-    return Constraint(
-        (f"Lambda{i}", f"zeta{i}"),
-        lambda lam, zeta: lam > zeta,
-        lambda prefix, lam, zeta: f"> {prefix}zeta{i} = {zeta:g} (eq. 25)",
-    )
+    return Constraint(f"Lambda{i}", f"zeta{i}", "eq. 25")
 
 
 @pytree_dataclass

@@ -54,6 +54,12 @@ class Accumulator(NamedTuple):
     chattering: jax.Array  # N
     prev_u: jax.Array  # N
     sum_sq_est: jax.Array  # N^2, (d_hat - d)^2
+    # smooth surrogates (for gradients: tuning, sensitivities, worst-case search)
+    lse_max: jax.Array  # running max of beta |theta| (stabilises the log-sum-exp)
+    lse_sum: jax.Array  # sum of exp(beta |theta| - lse_max)
+    barrier: jax.Array  # s, sum of dt * hinge(|theta| near theta_fail)^2
+    chattering_smooth: jax.Array  # N, sum of sqrt(du^2 + eps^2) - eps
+    sum_t_sq_theta: jax.Array  # rad^2 s, sum of t theta^2
 
 
 class Metrics(NamedTuple):
@@ -70,21 +76,60 @@ class Metrics(NamedTuple):
     failure_time: jax.Array  # s, nan if not failed
     estimation_rms: jax.Array  # N, nan for controllers that estimate no disturbance
     failure_reason: jax.Array  # int, index into FAILURE_REASONS
+    # smooth surrogates: differentiable stand-ins for the maxima, failure and settling
+    soft_max_abs_theta: jax.Array  # rad, (1/beta) log mean exp(beta |theta|) <= max
+    failure_barrier: jax.Array  # s, int hinge((|theta|/theta_fail - w) / (1 - w))^2 dt
+    chattering_smooth: jax.Array  # N, sum sqrt((u_k - u_(k-1))^2 + eps^2) - eps
+    settling_surrogate_theta: jax.Array  # s, sum t theta^2 / sum theta^2 (centroid time)
 
 
 METRIC_NAMES = Metrics._fields
+# The smooth surrogates: what a gradient should see in place of the step-like metrics.
+SURROGATE_NAMES = (
+    "soft_max_abs_theta",
+    "failure_barrier",
+    "chattering_smooth",
+    "settling_surrogate_theta",
+)
 
 
 def init(dtype) -> Accumulator:
     z = jnp.zeros((), dtype)
     never = jnp.full((), -1.0, dtype)
     no = jnp.zeros((), bool)
-    return Accumulator(z, z, z, z, z, z, never, never, no, no, z, z, z, z, z)
+    return Accumulator(z, z, z, z, z, z, never, never, no, no, z, z, z, z, z, z, z, z, z, z)
 
 
-def add_state(acc: Accumulator, alive, t, e_x, e_theta, band_x, band_theta) -> Accumulator:
-    """Fold in one state sample at time ``t`` (errors ``e_x`` m, ``e_theta`` rad)."""
+def add_state(
+    acc: Accumulator,
+    alive,
+    t,
+    e_x,
+    e_theta,
+    band_x,
+    band_theta,
+    surrogate=None,
+    dt=None,
+    theta_fail=None,
+) -> Accumulator:
+    """Fold in one state sample at time ``t`` (errors ``e_x`` m, ``e_theta`` rad).
+
+    ``surrogate`` (a :class:`~ipcjax.sim.params.Surrogates`), ``dt`` and ``theta_fail``
+    feed the smooth surrogates; without them those stay at zero.
+    """
     w = alive.astype(e_x.dtype)
+    if surrogate is not None:
+        v = surrogate.beta_theta * jnp.abs(e_theta)
+        new_max = jnp.maximum(acc.lse_max, v)
+        lse_sum = acc.lse_sum * jnp.exp(acc.lse_max - new_max) + jnp.exp(v - new_max)
+        warn = surrogate.warn_fraction
+        near = jnp.maximum(jnp.abs(e_theta) / theta_fail - warn, 0.0) / (1.0 - warn)
+        acc = acc._replace(
+            lse_max=jnp.where(alive, new_max, acc.lse_max),
+            lse_sum=jnp.where(alive, lse_sum, acc.lse_sum),
+            barrier=acc.barrier + w * dt * near**2,
+            sum_t_sq_theta=acc.sum_t_sq_theta + w * t * e_theta**2,
+        )
     out_x = jnp.abs(e_x) > band_x
     out_theta = jnp.abs(e_theta) > band_theta
     return acc._replace(
@@ -102,10 +147,17 @@ def add_state(acc: Accumulator, alive, t, e_x, e_theta, band_x, band_theta) -> A
     )
 
 
-def add_control(acc: Accumulator, alive, u, est_error) -> Accumulator:
-    """Fold in one held input ``u`` (N) and the estimation error ``d_hat - d`` (N)."""
+def add_control(acc: Accumulator, alive, u, est_error, eps_u=None) -> Accumulator:
+    """Fold in one held input ``u`` (N) and the estimation error ``d_hat - d`` (N);
+    ``eps_u`` (N) smooths the surrogate chattering."""
     w = alive.astype(u.dtype)
     first = acc.n_controls == 0
+    if eps_u is not None:
+        du = u - acc.prev_u
+        smooth = jnp.sqrt(du**2 + eps_u**2) - eps_u
+        acc = acc._replace(
+            chattering_smooth=acc.chattering_smooth + jnp.where(first, 0.0, w * smooth)
+        )
     return acc._replace(
         n_controls=acc.n_controls + w,
         max_abs_u=jnp.where(alive, jnp.maximum(acc.max_abs_u, jnp.abs(u)), acc.max_abs_u),
@@ -117,7 +169,13 @@ def add_control(acc: Accumulator, alive, u, est_error) -> Accumulator:
 
 
 def finalize(
-    acc: Accumulator, dt, failed, failure_time, failure_reason, estimates_disturbance: bool
+    acc: Accumulator,
+    dt,
+    failed,
+    failure_time,
+    failure_reason,
+    estimates_disturbance: bool,
+    beta_theta=1.0,
 ) -> Metrics:
     nan = jnp.full((), jnp.nan, acc.sum_sq_x.dtype)
 
@@ -141,6 +199,15 @@ def finalize(
         failure_time=jnp.where(failed, failure_time, nan),
         estimation_rms=jnp.sqrt(acc.sum_sq_est / n_controls) if estimates_disturbance else nan,
         failure_reason=failure_reason,
+        soft_max_abs_theta=(
+            acc.lse_max + jnp.log(jnp.maximum(acc.lse_sum, 1.0)) - jnp.log(n_states)
+        )
+        / beta_theta,
+        failure_barrier=acc.barrier,
+        chattering_smooth=acc.chattering_smooth,
+        # the centroid time of theta^2: where the angle error sits in time (0 if none)
+        settling_surrogate_theta=acc.sum_t_sq_theta
+        / jnp.where(acc.sum_sq_theta > 0, acc.sum_sq_theta, 1.0),
     )
 
 

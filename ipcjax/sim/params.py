@@ -13,14 +13,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
-from ipcjax._pytree import check, param, positive, pytree_dataclass
+from ipcjax._pytree import check, interval, param, positive, pytree_dataclass
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.model.failure import Limits
 from ipcjax.model.integrate import INTEGRATORS, Integrator
 from ipcjax.model.plant import DisturbanceChannel, PlantParams
 from ipcjax.model.scenarios import Scenario
 
-__all__ = ["SimConfig", "SimParams", "Settling", "n_steps_for", "DTYPES", "CHANNELS"]
+__all__ = ["SimConfig", "SimParams", "Settling", "Surrogates", "n_steps_for", "DTYPES", "CHANNELS"]
 
 DTYPES = ("float64", "float32")
 CHANNELS = ("force", "cart")
@@ -39,6 +39,9 @@ class SimConfig:
         controller_knows_plant: give the controller the true (scaled) plant.
         dtype: ``"float64"`` or ``"float32"``.
         record: also return the full trajectory (memory grows with ``n``).
+        checkpoint: rematerialise each sample in the backward pass (``jax.checkpoint``):
+            reverse-mode memory per rollout shrinks to the scan carry per sample, for about
+            one more forward pass of compute. Forward values are unchanged.
     """
 
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
@@ -49,6 +52,7 @@ class SimConfig:
     controller_knows_plant: bool = False
     dtype: Literal["float64", "float32"] = "float64"
     record: bool = False
+    checkpoint: bool = False
 
     def __post_init__(self):
         if not isinstance(self.controller, ControllerSpec):
@@ -81,6 +85,24 @@ class Settling:
 
 
 @pytree_dataclass
+class Surrogates:
+    """Settings of the smooth surrogate metrics (SPEC §8 extension, for gradients)."""
+
+    prefix = "surrogate."
+
+    beta_theta: float = param(
+        100.0, "1/rad", "sharpness of the soft maximum of |theta| (log-sum-exp)", positive()
+    )
+    warn_fraction: float = param(
+        0.5,
+        "1",
+        "failure barrier starts at this fraction of theta_fail",
+        interval(0.0, 1.0, closed=False),
+    )
+    eps_u: float = param(0.01, "N", "smoothing of |du| in the smooth chattering", positive())
+
+
+@pytree_dataclass
 class SimParams:
     """Traced inputs of a rollout.
 
@@ -91,6 +113,7 @@ class SimParams:
         dt: control sample time, s.
         limits: failure limits (SPEC §2).
         settling: settling bands (SPEC §8).
+        surrogate: settings of the smooth surrogate metrics.
     """
 
     gains: Any
@@ -101,6 +124,7 @@ class SimParams:
     )
     limits: Limits = Limits()
     settling: Settling = Settling()
+    surrogate: Surrogates = Surrogates()
 
 
 def n_steps_for(T: float, dt: float) -> int:

@@ -109,20 +109,32 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
         failure_time=jnp.zeros((), dtype),
         failure_reason=reason0,
     )
-    bands = params.settling
+    bands, sur, theta_fail = params.settling, params.surrogate, params.limits.theta_fail
+
+    def fold_state(acc, alive, t, x):
+        return metrics_lib.add_state(
+            acc,
+            alive,
+            t,
+            x[0] - sc.x_ref,
+            x[2],
+            bands.band_x,
+            bands.band_theta,
+            sur,
+            dt,
+            theta_fail,
+        )
 
     def step(carry: _Carry, k):
         t = k.astype(dtype) * dt
         alive = ~carry.failed
         x = carry.state
-        acc = metrics_lib.add_state(
-            carry.acc, alive, t, x[0] - sc.x_ref, x[2], bands.band_x, bands.band_theta
-        )
+        acc = fold_state(carry.acc, alive, t, x)
         u, ctrl, info = controller.step(gains, model, carry.controller, x, t)
         u = jnp.where(alive, u, 0.0)
         d = disturbance(sc, t)
         d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
-        acc = metrics_lib.add_control(acc, alive, u, d_hat - d)
+        acc = metrics_lib.add_control(acc, alive, u, d_hat - d, sur.eps_u)
 
         candidate = integrate(
             plant,
@@ -151,17 +163,10 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
         return new, record
 
     steps = jnp.arange(config.n_steps)
-    carry, trajectory = jax.lax.scan(step, carry, steps)
+    body = jax.checkpoint(step) if config.checkpoint else step
+    carry, trajectory = jax.lax.scan(body, carry, steps)
     t_end = jnp.asarray(config.n_steps, dtype) * dt
-    acc = metrics_lib.add_state(
-        carry.acc,
-        ~carry.failed,
-        t_end,
-        carry.state[0] - sc.x_ref,
-        carry.state[2],
-        bands.band_x,
-        bands.band_theta,
-    )
+    acc = fold_state(carry.acc, ~carry.failed, t_end, carry.state)
     m = metrics_lib.finalize(
         acc,
         dt,
@@ -169,5 +174,6 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
         carry.failure_time,
         carry.failure_reason,
         controller.estimates_disturbance,
+        sur.beta_theta,
     )
     return RolloutResult(m, trajectory)

@@ -28,6 +28,7 @@ from scipy.stats import qmc
 
 from ipcjax import space
 from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry, registered
+from ipcjax.gainsfile import gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
 
 __all__ = [
@@ -40,7 +41,7 @@ __all__ = [
     "option_columns",
 ]
 
-KINDS = ("grid", "random", "lhs", "sobol")
+KINDS = ("grid", "zip", "random", "lhs", "sobol")
 # design field -> controller option it crosses (applies to controllers that take it)
 _OPTION_LISTS = {"compositions": "composition", "elm_laws": "elm_law", "switchings": "switching"}
 
@@ -118,7 +119,8 @@ class SweepDesign:
     Attributes:
         axes: the swept names.
         controllers: controller names (SPEC §6, or any registered one).
-        kind: ``grid`` (full factorial), ``random`` (uniform), ``lhs`` or ``sobol``.
+        kind: ``grid`` (full factorial), ``zip`` (the axes' ``values`` side by side: point
+            ``j`` takes every axis's ``j``-th value), ``random`` (uniform), ``lhs``, ``sobol``.
         n_points: number of points for the random kinds (Sobol: a power of 2 is balanced).
         seeds: seeds per point for controllers that draw from a key (>= 1).
         scenario: the preset the axes modify (SPEC §7).
@@ -126,6 +128,10 @@ class SweepDesign:
         T, dt: horizon and sample time, s.
         design_seed: seed of the random designs.
         values: fixed values of other names (``{"plant.L": 0.2}``), applied before the axes.
+        gains: per controller, gains other than Table 2 (``{"elm-hnftsm": {"gains.k1":
+            12.0}}``, as a gains file holds them: :mod:`ipcjax.gainsfile`).
+        first_seed: seeds run are ``first_seed .. first_seed + seeds - 1`` (held-out
+            evaluations use other seeds than training).
     """
 
     axes: tuple[Axis, ...]
@@ -141,11 +147,22 @@ class SweepDesign:
     dt: float = 1e-3
     design_seed: int = 0
     values: dict = dataclasses.field(default_factory=dict)
+    gains: dict = dataclasses.field(default_factory=dict)
+    first_seed: int = 0
 
     def __post_init__(self):
         for name in ("axes", "controllers", *_OPTION_LISTS):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         object.__setattr__(self, "values", {k: float(v) for k, v in dict(self.values).items()})
+        gains = {}
+        for c, vals in dict(self.gains).items():
+            if c not in self.controllers:
+                raise ValueError(f"gains for {c}: {c} is not among the controllers")
+            gains_from_values(c, vals, f"gains of {c}: ")
+            gains[c] = {
+                k if k.startswith("gains.") else f"gains.{k}": float(v) for k, v in vals.items()
+            }
+        object.__setattr__(self, "gains", gains)
         if not self.axes:
             raise ValueError("axes: at least one axis is needed")
         names = [a.name for a in self.axes]
@@ -172,7 +189,14 @@ class SweepDesign:
                     owners[0].validate(option, v)
         if self.kind not in KINDS:
             raise ValueError(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
-        if self.kind != "grid":
+        if self.kind == "zip":
+            lengths = {a.name: len(a.values) for a in self.axes if a.values is not None}
+            if len(lengths) != len(self.axes) or len(set(lengths.values())) != 1:
+                raise ValueError(
+                    "design = 'zip': every axis needs values = [...] of one common length "
+                    f"(got {lengths or 'ranges'})"
+                )
+        elif self.kind != "grid":
             if not (isinstance(self.n_points, int) and self.n_points >= 1):
                 raise ValueError(
                     f"n_points = {self.n_points!r}: a {self.kind} design needs an integer >= 1"
@@ -187,6 +211,8 @@ class SweepDesign:
                 a.grid()  # raises if a range has no num
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
             raise ValueError(f"seeds = {self.seeds!r}: must be an integer >= 1")
+        if not (isinstance(self.first_seed, int) and 0 <= self.first_seed < 2**31 - self.seeds):
+            raise ValueError(f"first_seed = {self.first_seed!r}: must be an integer >= 0")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -203,6 +229,8 @@ class SweepDesign:
         if self.kind == "grid":
             grid = list(itertools.product(*(a.grid() for a in self.axes)))
             return pd.DataFrame(grid, columns=names)
+        if self.kind == "zip":
+            return pd.DataFrame({a.name: np.asarray(a.values) for a in self.axes})
         d = len(self.axes)
         if self.kind == "random":
             unit = np.random.default_rng(self.design_seed).random((self.n_points, d))
@@ -255,7 +283,8 @@ def rollout_table(design: SweepDesign) -> pd.DataFrame:
     options = option_columns(structures)
     frames = []
     for spec in structures:
-        seeds = np.arange(design.seeds if spec.uses_key else 1)
+        first = design.first_seed
+        seeds = np.arange(first, first + (design.seeds if spec.uses_key else 1))
         block = pts.merge(pd.DataFrame({"seed": seeds}), how="cross")
         taken = spec.option_dict()
         for i, key in enumerate(options):
@@ -291,6 +320,8 @@ _TOP_KEYS = {
     "design_seed",
     "axes",
     "set",
+    "gains",
+    "first_seed",
 }
 _AXIS_KEYS = {"low", "high", "num", "values", "log"}
 
@@ -309,8 +340,24 @@ def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
     return out
 
 
-def design_from_dict(raw: dict) -> SweepDesign:
-    """A design from a parsed TOML/JSON mapping (see ``examples/mass_sweep.toml``)."""
+def _gains_files(raw, base: Path | None) -> dict:
+    """``gains = "FILE"`` or ``["A.json", "B.json"]``: paths relative to the design file."""
+    files = raw if isinstance(raw, list) else [raw]
+    out = {}
+    for f in files:
+        if not isinstance(f, str):
+            raise ValueError(f"gains = {raw!r}: must be a gains file name or a list of them")
+        path = Path(f) if base is None or Path(f).is_absolute() else base / f
+        controller, values = read_gains(path)
+        if controller in out:
+            raise ValueError(f"gains = {raw!r}: two files for {controller}")
+        out[controller] = values
+    return out
+
+
+def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
+    """A design from a parsed TOML/JSON mapping (see ``examples/mass_sweep.toml``);
+    ``base`` is the folder relative gains-file paths start from."""
     unknown = set(raw) - _TOP_KEYS
     if unknown:
         raise ValueError(
@@ -343,7 +390,9 @@ def design_from_dict(raw: dict) -> SweepDesign:
         decl = space.info(name)
         if not decl.range.contains(value):
             raise ValueError(f"set {name} = {value:g}: must be {decl.allowed}")
-    kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set")}
+    kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set", "gains")}
+    if "gains" in raw:
+        kw["gains"] = _gains_files(raw["gains"], base)
     for key in ("controllers", *_OPTION_LISTS):
         if key in kw:
             if not isinstance(kw[key], list):
@@ -370,4 +419,4 @@ def load_design(path: str | Path) -> SweepDesign:
         raise ValueError(f"config {str(path)!r}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"config {str(path)!r}: malformed TOML: {exc}") from None
-    return design_from_dict(raw)
+    return design_from_dict(raw, path.parent)

@@ -12,6 +12,7 @@ size or the number of devices.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -27,7 +28,7 @@ import pyarrow.parquet as pq
 from jax.sharding import Mesh, PartitionSpec
 
 from ipcjax import __version__, space
-from ipcjax.control.registry import ControllerSpec
+from ipcjax.control.registry import ControllerSpec, make
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
@@ -47,7 +48,8 @@ def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
     base = SimParams(
         gains=spec.entry.gains(), scenario=named_scenario(design.scenario), dt=design.dt
     )
-    return space.update(base, design.values, {n: f"set {n}" for n in design.values})
+    base = space.update(base, design.values, {n: f"set {n}" for n in design.values})
+    return space.update(base, design.gains.get(spec.name, {}))
 
 
 def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFrame) -> SimParams:
@@ -63,8 +65,20 @@ def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFram
     return batch
 
 
-def chunk_runner(config: SimConfig, devices: list, lanes: int) -> Callable:
-    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``."""
+def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:
+    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``.
+
+    One compiled function per structure, device set and lane width, kept for the life of
+    the process: a second sweep of the same structure (a notebook does this all the time)
+    does not compile again.
+    """
+    # The controller object is part of the key: re-registering a name makes a new one.
+    return _chunk_runner(config, tuple(devices), lanes, make(config.controller))
+
+
+@functools.lru_cache(maxsize=64)
+def _chunk_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> Callable:
+    del controller
     mesh = Mesh(np.asarray(devices), ("batch",))
     spec = PartitionSpec("batch")
 

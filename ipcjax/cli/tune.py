@@ -1,0 +1,98 @@
+"""``ipcjax tune``: gain tuning through the closed loop, with held-out evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ipcjax.cli._common import number, positive_int
+
+__all__ = ["add_parser"]
+
+
+def add_parser(sub) -> None:
+    from ipcjax.control.registry import registered
+
+    p = sub.add_parser(
+        "tune",
+        help="tune a controller's gains with jax.grad + optax, against random search and CMA-ES",
+        description="Tune a controller's gains by gradient descent (Adam) through the closed "
+        "loop on a training design, compare with random search and CMA-ES at the same "
+        "rollout budget, and evaluate every gain set on held-out designs through the sweep "
+        "engine. Writes gains files, history, figures and report.md into --out.",
+    )
+    p.add_argument(
+        "--controller",
+        choices=registered(),
+        default=None,
+        help="the controller to tune (default: the config's, else elm-hnftsm)",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help="tuning config: [train], [heldout.NAME], [weights], [bounds], free, ...",
+    )
+    p.add_argument(
+        "--free",
+        metavar="NAME,NAME",
+        help="the gains to tune, comma-separated (default: every gain)",
+    )
+    p.add_argument("--start", metavar="FILE.json", help="start from a gains file (default Table 2)")
+    p.add_argument("--steps", type=positive_int, default=None, help="Adam iterations (default 40)")
+    p.add_argument("--learning-rate", type=number, default=None, help="Adam step (default 0.05)")
+    p.add_argument(
+        "--objective",
+        choices=("mean", "cvar"),
+        default=None,
+        help="population measure over the training rollouts (default mean)",
+    )
+    p.add_argument("--cvar-level", type=number, default=None, help="CVaR level (default 0.9)")
+    p.add_argument(
+        "--no-baselines",
+        action="store_true",
+        help="skip random search and CMA-ES (the gradient run only)",
+    )
+    p.add_argument(
+        "--out", default=None, help="output folder (default results/tuning/<controller>)"
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import dataclasses
+
+    from ipcjax.gainsfile import read_gains
+    from ipcjax.tuning.config import default_config, load_config
+    from ipcjax.tuning.run import run_tuning
+
+    if args.config:
+        cfg = load_config(args.config, args.controller)
+    else:
+        cfg = default_config(args.controller or "elm-hnftsm")
+    changes = {}
+    if args.free:
+        changes["free"] = tuple(
+            n.strip() if n.strip().startswith("gains.") else f"gains.{n.strip()}"
+            for n in args.free.split(",")
+            if n.strip()
+        )
+    if args.start:
+        changes["start"] = read_gains(args.start, controller=cfg.controller)[1]
+    for key in ("steps", "learning_rate", "objective", "cvar_level"):
+        if getattr(args, key) is not None:
+            changes[key] = getattr(args, key)
+    if args.no_baselines:
+        changes["baselines"] = False
+    cfg = dataclasses.replace(cfg, **changes)
+    out = Path(args.out or Path("results") / "tuning" / cfg.controller)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+
+    def log(line: str) -> None:
+        if not (args.quiet and line.startswith("  ")):
+            print(line, flush=True)
+
+    result = run_tuning(cfg, out, log=log)
+    print(result.out.joinpath("report.md").read_text())
+    print(f"wrote {out}/ (report.md, gains_*.json, history.csv, loss_curve.png, heldout*)")
+    return 0

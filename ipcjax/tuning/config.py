@@ -1,0 +1,268 @@
+"""What a tuning run is: the controller, the free gains, the objective, the optimizer's
+budget, the training design and the held-out designs (Python or TOML).
+
+Defaults (:func:`default_config`):
+
+- training: a Latin hypercube of 16 points over mass scale x0.5-x3, a 0-10 N shock
+  starting at 1-2 s for 0.5 s, a 0-1.5 N sinusoid of 0.5-3 rad/s, 2 seeds per point,
+  horizon **T = 4 s**. Four seconds hold the whole transient from ``theta0`` (the Table 2
+  controllers settle in 3-4 s) and the response to one shock, which is where the cost
+  is; each gradient step then costs about 0.7 s on 2 cores for 32 rollouts
+  (``jax.checkpoint`` keeps the memory to the scan carry, so 10 s fits too, at 2.5x the
+  time per step).
+- held out: the paper's four scenarios at 10 s (other seeds: 1000 onwards), and a
+  different robustness set -- 48 Latin-hypercube points (another design seed) over mass
+  x0.5-x3.5, a 0-12 N shock at 2-7 s, a 0-2 N sinusoid of 0.5-5 rad/s, at 10 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+from ipcjax.control.registry import entry
+from ipcjax.gainsfile import read_gains
+from ipcjax.model.scenarios import SCENARIOS
+from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict
+from ipcjax.tuning.objective import OBJECTIVES, Weights
+
+__all__ = ["TuneConfig", "default_config", "load_config", "PAPER_SCENARIOS"]
+
+PAPER_SCENARIOS = tuple(SCENARIOS)
+HELDOUT_SEED = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    """A tuning run.
+
+    Attributes:
+        controller: the controller to tune (``switching`` must be ``sat``: a gradient
+            through ``sign`` is zero almost everywhere).
+        train: the training design (its controllers are replaced by ``controller``).
+        heldout: named held-out designs, evaluated through the sweep engine.
+        free: the free gains (dotted names); ``None``: every gain of the controller.
+        bounds: optional ``{name: (low, high)}``.
+        start: starting gains (``{name: value}``, e.g. from a gains file); else Table 2.
+        weights: the per-rollout cost.
+        objective: ``"mean"`` or ``"cvar"`` over the training rollouts.
+        cvar_level: the CVaR level ``alpha``.
+        steps, learning_rate, clip: Adam's iteration budget, step size, gradient clip.
+        baselines: also run random search and CMA-ES at the same rollout budget.
+        search_seed: seed of the gradient-free searches.
+    """
+
+    controller: str
+    train: SweepDesign
+    heldout: dict
+    free: tuple[str, ...] | None = None
+    bounds: dict = dataclasses.field(default_factory=dict)
+    start: dict = dataclasses.field(default_factory=dict)
+    weights: Weights = Weights()
+    objective: str = "mean"
+    cvar_level: float = 0.9
+    steps: int = 40
+    learning_rate: float = 0.05
+    clip: float = 1.0
+    baselines: bool = True
+    search_seed: int = 0
+
+    def __post_init__(self):
+        e = entry(self.controller)
+        if "switching" in e.options and self.train.switchings != ("sat",):
+            raise ValueError("switching: tuning needs sat(S/phi); sign(S) has no useful gradient")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(
+                f"objective = {self.objective!r}: must be one of {', '.join(OBJECTIVES)}"
+            )
+        if not 0 < self.cvar_level < 1:
+            raise ValueError(f"cvar_level = {self.cvar_level!r}: must be in (0, 1)")
+        for name, v, ok, allowed in (
+            ("steps", self.steps, isinstance(self.steps, int) and self.steps >= 1, ">= 1"),
+            ("learning_rate", self.learning_rate, _positive(self.learning_rate), "> 0"),
+            ("clip", self.clip, _positive(self.clip), "> 0"),
+        ):
+            if isinstance(v, bool) or not ok:
+                raise ValueError(f"{name} = {v!r}: must be {allowed}")
+        if not self.heldout:
+            raise ValueError("heldout: at least one held-out design is needed")
+
+
+def _positive(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < float("inf")
+
+
+def _train_design(controller: str) -> SweepDesign:
+    return SweepDesign(
+        axes=(
+            Axis("mass_scale", 0.5, 3.0, log=True),
+            Axis("shock_amplitude", 0.0, 10.0),
+            Axis("shock_onset", 1.0, 2.0),
+            Axis("periodic_amplitude", 0.0, 1.5),
+            Axis("periodic_frequency", 0.5, 3.0),
+        ),
+        controllers=(controller,),
+        kind="lhs",
+        n_points=16,
+        seeds=2,
+        T=4.0,
+        values={"shock_duration": 0.5},
+        design_seed=1,
+    )
+
+
+def paper_scenario_design(controller: str, scenario: str, seeds: int = 16) -> SweepDesign:
+    """One of the paper's four scenarios at 10 s, over held-out seeds."""
+    return SweepDesign(
+        axes=(Axis("theta0", values=(-0.05,)),),
+        controllers=(controller,),
+        seeds=seeds,
+        scenario=scenario,
+        T=10.0,
+        first_seed=HELDOUT_SEED,
+    )
+
+
+def _robust_design(controller: str) -> SweepDesign:
+    return SweepDesign(
+        axes=(
+            Axis("mass_scale", 0.5, 3.5, log=True),
+            Axis("shock_amplitude", 0.0, 12.0),
+            Axis("shock_onset", 2.0, 7.0),
+            Axis("periodic_amplitude", 0.0, 2.0),
+            Axis("periodic_frequency", 0.5, 5.0),
+        ),
+        controllers=(controller,),
+        kind="lhs",
+        n_points=48,
+        seeds=2,
+        T=10.0,
+        values={"shock_duration": 0.5},
+        design_seed=7,
+        first_seed=HELDOUT_SEED,
+    )
+
+
+def default_heldout(controller: str, seeds: int = 16) -> dict:
+    out = {s: paper_scenario_design(controller, s, seeds) for s in PAPER_SCENARIOS}
+    out["robust"] = _robust_design(controller)
+    return out
+
+
+def default_config(controller: str, **overrides) -> TuneConfig:
+    """The default tuning run of ``controller`` (see the module docstring)."""
+    entry(controller)
+    kw = {"train": _train_design(controller), "heldout": default_heldout(controller)}
+    kw.update(overrides)
+    return TuneConfig(controller=controller, **kw)
+
+
+_KEYS = {
+    "controller",
+    "free",
+    "bounds",
+    "start",
+    "weights",
+    "objective",
+    "cvar_level",
+    "steps",
+    "learning_rate",
+    "clip",
+    "baselines",
+    "search_seed",
+    "train",
+    "heldout",
+}
+
+
+def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
+    """A :class:`TuneConfig` from TOML; what it leaves out keeps the defaults.
+
+    ``[train]`` and each ``[heldout.NAME]`` are sweep designs (the keys of
+    ``ipcjax sweep`` files); ``start = "FILE.json"`` is a gains file; ``[bounds]`` maps a
+    gain to ``[low, high]``; ``[weights]`` sets the cost's weights.
+    """
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"config {str(path)!r}: no such file") from None
+    except (IsADirectoryError, UnicodeDecodeError):
+        raise ValueError(f"config {str(path)!r}: not a TOML text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config {str(path)!r}: malformed TOML: {exc}") from None
+    unknown = set(raw) - _KEYS
+    if unknown:
+        raise ValueError(
+            f"config {str(path)!r}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
+            f"{', '.join(sorted(_KEYS))}"
+        )
+    name = controller or raw.get("controller")
+    if not isinstance(name, str):
+        raise ValueError(f'config {str(path)!r}: name the controller (controller = "...")')
+    if controller and raw.get("controller") not in (None, controller):
+        raise ValueError(f"config {str(path)!r} is for {raw['controller']}, not {controller}")
+    kw = {}
+    if "train" in raw:
+        kw["train"] = _design(raw["train"], name, path, "train")
+    if "heldout" in raw:
+        if not isinstance(raw["heldout"], dict) or not raw["heldout"]:
+            raise ValueError("heldout: must hold at least one [heldout.NAME] design")
+        kw["heldout"] = {
+            k: _design(v, name, path, f"heldout.{k}") for k, v in raw["heldout"].items()
+        }
+    if "free" in raw:
+        if not isinstance(raw["free"], list):
+            raise ValueError(f"free = {raw['free']!r}: must be a list of gain names")
+        kw["free"] = tuple(f if f.startswith("gains.") else f"gains.{f}" for f in raw["free"])
+    if "bounds" in raw:
+        kw["bounds"] = _bounds(raw["bounds"])
+    if "start" in raw:
+        base = path.parent
+        kw["start"] = read_gains(base / raw["start"], controller=name)[1]
+    if "weights" in raw:
+        if not isinstance(raw["weights"], dict):
+            raise ValueError("weights: must be a table")
+        try:
+            kw["weights"] = Weights(**raw["weights"])
+        except TypeError:
+            allowed = ", ".join(f.name for f in dataclasses.fields(Weights))
+            raise ValueError(f"weights: unknown weight; allowed: {allowed}") from None
+    for key in (
+        "objective",
+        "cvar_level",
+        "steps",
+        "learning_rate",
+        "clip",
+        "baselines",
+        "search_seed",
+    ):
+        if key in raw:
+            kw[key] = raw[key]
+    return default_config(name, **kw)
+
+
+def _design(raw, controller, path, where) -> SweepDesign:
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: must be a table (a sweep design)")
+    raw = {"controllers": [controller], **raw}
+    try:
+        return design_from_dict(raw, path.parent)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def _bounds(raw) -> dict:
+    if not isinstance(raw, dict):
+        raise ValueError("bounds: must be a table of NAME = [low, high]")
+    out = {}
+    for k, v in raw.items():
+        if isinstance(v, dict):  # [bounds.gains] k1 = [..]
+            for kk, vv in v.items():
+                out.update(_bounds({f"{k}.{kk}": vv}))
+            continue
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
+            raise ValueError(f"bounds {k} = {v!r}: must be [low, high]")
+        out[k if k.startswith("gains.") else f"gains.{k}"] = (float(v[0]), float(v[1]))
+    return out

@@ -1,0 +1,312 @@
+"""A whole tuning run: optimize on the training design, evaluate every method's gains on
+the held-out designs through the sweep engine, write the report.
+
+Output folder::
+
+    gains_<method>.json     the gains each method found (and the start's), as gains files
+    history.csv             every iteration: method, loss, gradient norm, rollouts, seconds
+    loss_curve.png/.pdf     training objective against rollouts spent, every method
+    heldout/<method>/<design>/   the sweep folders of the held-out evaluation
+    heldout_rollouts.csv    every held-out rollout, with its method and design
+    heldout_summary.csv     per method and design: failures, RMS, settling, energy, chattering
+    heldout.png/.pdf        held-out angle RMS per method, failures counted
+    report.md               all of it in words and tables
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from ipcjax.gainsfile import write_gains
+from ipcjax.sweep.engine import run_sweep
+from ipcjax.sweep.stats import censored_median
+from ipcjax.tuning.config import TuneConfig
+from ipcjax.tuning.objective import Objective, training_set
+from ipcjax.tuning.optimize import SearchResult, cma_es, gradient_descent, random_search
+from ipcjax.tuning.parametrize import make_parametrization
+
+__all__ = ["run_tuning", "TuningResult", "METHOD_FILES"]
+
+METHOD_FILES = {
+    "start": "gains_start.json",
+    "gradient (Adam)": "gains_tuned.json",
+    "random search": "gains_random.json",
+    "CMA-ES": "gains_cmaes.json",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningResult:
+    config: TuneConfig
+    free: tuple  # the free gains
+    train_rollouts: int  # rollouts per evaluation of the objective
+    searches: dict  # method -> SearchResult
+    gains: dict  # method -> {name: value}
+    heldout: pd.DataFrame  # every held-out rollout
+    summary: pd.DataFrame  # per method and held-out design
+    out: Path
+
+
+def run_tuning(
+    cfg: TuneConfig, out: str | Path, log: Callable[[str], None] = print
+) -> TuningResult:
+    """Run ``cfg`` and write everything into ``out`` (see the module docstring)."""
+    out = Path(out)
+    start_label = "start" if cfg.start else "Table 2"
+    par = make_parametrization(cfg.controller, cfg.free, cfg.start, cfg.bounds)
+    train = training_set(cfg.train, cfg.controller)
+    obj = Objective(train, par, cfg.weights, cfg.objective, cfg.cvar_level)
+    theta0 = par.theta()
+    out.mkdir(parents=True, exist_ok=True)  # only once everything above has been checked
+    log(
+        f"tuning {cfg.controller}: {len(par.free)} free gains, {obj.rollouts} training "
+        f"rollouts of {cfg.train.T:g} s, objective {cfg.objective}"
+        + (f" (CVaR {cfg.cvar_level:g})" if cfg.objective == "cvar" else "")
+        + f", starting cost {obj.scale:.4g} (reported as 1)"
+    )
+
+    def progress(method):
+        def show(step):
+            note = "  SKIPPED: non-finite loss or gradient" if step.skipped else ""
+            grad = "" if np.isnan(step.grad_norm) else f"  |grad| {step.grad_norm:9.3g}"
+            log(
+                f"  {method:>15s} {step.iteration:4d}  loss {step.loss:9.4g}{grad}  "
+                f"rollouts {step.rollouts:6d}  {step.seconds:6.1f} s{note}"
+            )
+
+        return show
+
+    searches = {
+        "gradient (Adam)": gradient_descent(
+            obj,
+            theta0,
+            steps=cfg.steps,
+            learning_rate=cfg.learning_rate,
+            clip=cfg.clip,
+            rollouts_per_eval=obj.rollouts,
+            on_step=progress("gradient"),
+        )
+    }
+    budget = searches["gradient (Adam)"].rollouts
+    if cfg.baselines:
+        kw = {"budget": budget, "rollouts_per_eval": obj.rollouts, "seed": cfg.search_seed}
+        searches["random search"] = random_search(obj, theta0, **kw, on_step=progress("random"))
+        searches["CMA-ES"] = cma_es(obj, theta0, **kw, on_step=progress("CMA-ES"))
+    gains = {start_label: {n: float(v) for n, v in par.start.items()}}
+    for method, r in searches.items():
+        gains[method] = {n: float(v) for n, v in par.values(jnp.asarray(r.theta)).items()}
+    for method, values in gains.items():
+        file = METHOD_FILES["start" if method == start_label else method]
+        provenance = {"method": method, "config": _describe(cfg)}
+        if method in searches:
+            r = searches[method]
+            provenance.update(train_loss=r.loss, rollouts=r.rollouts, seconds=round(r.seconds, 2))
+        write_gains(out / file, cfg.controller, values, provenance)
+    _history(searches).to_csv(out / "history.csv", index=False)
+    _loss_figure(searches, cfg, obj.rollouts, out)
+
+    log(f"held-out evaluation: {len(gains)} gain sets x {len(cfg.heldout)} designs")
+    frames = []
+    for method, values in gains.items():
+        for name, design in cfg.heldout.items():
+            d = dataclasses.replace(design, gains={cfg.controller: values})
+            folder = out / "heldout" / _slug(method) / name
+            df = run_sweep(d, folder, quiet=True)
+            frames.append(df.assign(method=method, design=name))
+    heldout = pd.concat(frames, ignore_index=True)
+    heldout.to_csv(out / "heldout_rollouts.csv", index=False)
+    summary = summarize_heldout(heldout)
+    summary.to_csv(out / "heldout_summary.csv", index=False)
+    _heldout_figure(heldout, cfg, out)
+    result = TuningResult(cfg, par.free, obj.rollouts, searches, gains, heldout, summary, out)
+    (out / "report.md").write_text(report_markdown(result))
+    return result
+
+
+def summarize_heldout(df: pd.DataFrame) -> pd.DataFrame:
+    """Per method and design: failures, and quantiles over the rollouts that did not fail."""
+    rows = []
+    for (method, design), g in df.groupby(["method", "design"], sort=False):
+        ok = g[~g.failed]
+        row = {
+            "method": method,
+            "design": design,
+            "rollouts": len(g),
+            "failed": int(g.failed.sum()),
+        }
+        row["failure_rate"] = row["failed"] / row["rollouts"]
+        for m in ("rms_theta", "rms_x"):
+            v = ok[m].to_numpy(float)
+            row[f"{m}_median"] = float(np.median(v)) if v.size else np.nan
+            row[f"{m}_p95"] = float(np.percentile(v, 95)) if v.size else np.nan
+        st = np.where(g.failed, np.nan, g.settling_time_theta.to_numpy(float))
+        row["settling_time_theta_median"] = censored_median(st)
+        for m in ("control_energy", "chattering"):
+            v = ok[m].to_numpy(float)
+            row[f"{m}_median"] = float(np.median(v)) if v.size else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _fmt(v, digits=4) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
+
+
+def report_markdown(r: TuningResult) -> str:
+    cfg = r.config
+    lines = [
+        f"# Tuning {cfg.controller}",
+        "",
+        f"Free gains: {', '.join(r.free)}. Objective: "
+        f"{cfg.objective}"
+        + (f" (CVaR at {cfg.cvar_level:g})" if cfg.objective == "cvar" else "")
+        + f" of the per-rollout cost over {r.train_rollouts} training rollouts of "
+        f"{cfg.train.T:g} s (design '{cfg.train.kind}', design seed {cfg.train.design_seed}), "
+        f"weights {dataclasses.asdict(cfg.weights)}; 1 = the cost of the starting gains.",
+        "",
+        "## Training",
+        "",
+        "| method | best training objective | rollouts | wall time (s) | skipped updates |",
+        "|---|---|---|---|---|",
+    ]
+    for method, s in r.searches.items():
+        lines.append(
+            f"| {method} | {_fmt(s.loss)} | {s.rollouts} | {s.seconds:.1f} | {s.skipped} |"
+        )
+    lines += [
+        "",
+        "Equal budgets in rollouts: a gradient step on the training batch counts as its "
+        "rollouts; its backward pass costs more wall time, shown beside it.",
+        "",
+        "## Held out (other seeds, masses and disturbances; 10 s)",
+        "",
+        "| design | method | failed | angle RMS median / p95 (rad) | position RMS median / "
+        "p95 (m) | settling median (s) | energy median (N^2 s) | chattering median (N) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, s in r.summary.iterrows():
+        lines.append(
+            f"| {s.design} | {s.method} | {s.failed}/{s.rollouts} | "
+            f"{_fmt(s.rms_theta_median)} / {_fmt(s.rms_theta_p95)} | "
+            f"{_fmt(s.rms_x_median)} / {_fmt(s.rms_x_p95)} | "
+            f"{_fmt(s.settling_time_theta_median)} | {_fmt(s.control_energy_median)} | "
+            f"{_fmt(s.chattering_median)} |"
+        )
+    lines += [
+        "",
+        "## Gains",
+        "",
+        "| gain | " + " | ".join(r.gains) + " |",
+        "|---" * (len(r.gains) + 1) + "|",
+    ]
+    names = list(next(iter(r.gains.values())))
+    for n in names:
+        lines.append(f"| {n} | " + " | ".join(_fmt(g[n], 5) for g in r.gains.values()) + " |")
+    first = cfg.heldout[next(iter(cfg.heldout))].first_seed
+    lines += [
+        "",
+        "Each gains file reproduces its rows: e.g. `ipcjax simulate --controller "
+        f"{cfg.controller} --gains {r.out / METHOD_FILES['gradient (Adam)']} --scenario nominal "
+        f"--seed {first} --json` gives the `nominal` row of `heldout_rollouts.csv` for "
+        "seed "
+        f"{first}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _describe(cfg: TuneConfig) -> dict:
+    return {
+        "controller": cfg.controller,
+        "free": list(cfg.free) if cfg.free else "all",
+        "objective": cfg.objective,
+        "cvar_level": cfg.cvar_level,
+        "steps": cfg.steps,
+        "learning_rate": cfg.learning_rate,
+        "weights": dataclasses.asdict(cfg.weights),
+        "train": json.loads(cfg.train.fingerprint()),
+    }
+
+
+def _history(searches: dict[str, SearchResult]) -> pd.DataFrame:
+    rows = []
+    for method, s in searches.items():
+        for st in s.history:
+            row = {k: v for k, v in dataclasses.asdict(st).items() if k != "theta"}
+            rows.append({"method": method, **row})
+    return pd.DataFrame(rows)
+
+
+def _slug(method: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in method).strip("_").lower()
+
+
+def _loss_figure(searches, cfg, per_eval, out: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for method, s in searches.items():
+        x = [st.rollouts for st in s.history]
+        y = [st.loss for st in s.history]
+        best = np.minimum.accumulate(np.where(np.isfinite(y), y, np.inf))
+        (line,) = ax.plot(x, y, lw=0.8, alpha=0.45, marker="." if len(x) < 60 else None)
+        ax.plot(x, best, lw=1.8, color=line.get_color(), label=f"{method}: best {s.loss:.3g}")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"rollouts spent ({per_eval} per evaluation, T = {cfg.train.T:g} s each)")
+    ax.set_ylabel("training objective (1 = starting gains)")
+    ax.set_title(
+        f"Tuning {cfg.controller}: objective per evaluation (thin) and best so far (thick)",
+        fontsize=10,
+    )
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"loss_curve.{ext}", dpi=120)
+    plt.close(fig)
+
+
+def _heldout_figure(df, cfg, out: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    designs = list(cfg.heldout)
+    methods = list(dict.fromkeys(df.method))
+    fig, axes = plt.subplots(1, len(designs), figsize=(2.6 * len(designs) + 1, 4.2), sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, design in zip(axes, designs, strict=True):
+        for i, method in enumerate(methods):
+            g = df[(df.design == design) & (df.method == method)]
+            ok = g[~g.failed].rms_theta.to_numpy(float)
+            if ok.size:
+                ax.boxplot(ok, positions=[i], widths=0.6, showfliers=True)
+            ax.text(
+                i,
+                1.02,
+                f"{int(g.failed.sum())}/{len(g)}\nfailed",
+                ha="center",
+                va="bottom",
+                fontsize=6,
+                transform=ax.get_xaxis_transform(),
+            )
+        ax.set_xticks(range(len(methods)), methods, rotation=40, ha="right", fontsize=7)
+        ax.set_title(design, fontsize=9, pad=22)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, axis="y", which="both")
+    axes[0].set_ylabel("angle RMS (rad), rollouts that did not fail")
+    fig.suptitle(f"{cfg.controller}: held-out angle RMS by gain set (10 s rollouts)", fontsize=10)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        fig.savefig(out / f"heldout.{ext}", dpi=120)
+    plt.close(fig)
