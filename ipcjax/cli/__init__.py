@@ -48,6 +48,9 @@ def _force_host_devices(argv):
 
 
 def main(argv=None) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the command line writes figures to files; it never shows one
     _force_host_devices(argv)
     args = build_parser().parse_args(argv)
     try:

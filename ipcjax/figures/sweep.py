@@ -5,18 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-import matplotlib.ticker
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from ipcjax import space  # noqa: E402
-from ipcjax.control.registry import spec_label  # noqa: E402
-from ipcjax.sweep.stats import structure_keys, survival_curve, wilson_interval  # noqa: E402
+from ipcjax import space
+from ipcjax.control.registry import spec_label
+from ipcjax.figures.ticks import is_scale, scale_axis
+from ipcjax.sweep.stats import structure_keys, survival_curve, wilson_interval
 
 __all__ = ["write_figures"]
 
@@ -46,35 +42,79 @@ def _save(fig, out: Path, stem: str, written: list):
     plt.close(fig)
 
 
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+_STYLES = ("-", "--", "-.", ":")
+MAX_LEVELS = 20  # more distinct values than this (random designs): bin them
+
+
+def _levels(values: pd.Series, name: str, bins: int = 12) -> pd.Series:
+    """The axis values, or bin centres when there are too many distinct ones to read."""
+    if values.nunique() <= MAX_LEVELS:
+        return values
+    lo, hi = values.min(), values.max()
+    if is_scale(name) and lo > 0:
+        edges = np.geomspace(lo, hi, bins + 1)
+        centres = np.sqrt(edges[:-1] * edges[1:])
+    else:
+        edges = np.linspace(lo, hi, bins + 1)
+        centres = 0.5 * (edges[:-1] + edges[1:])
+    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1)
+    return pd.Series(centres[idx], index=values.index)
+
+
 def _failure_vs_axis(df, axis, out, written):
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for key, g in _groups(df):
-        per = g.groupby(axis).failed.agg(["sum", "count"]).sort_index()
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    level = _levels(df[axis], axis)
+    binned = level.nunique() < df[axis].nunique()
+    groups = list(_groups(df))
+    lo, hi = float(df[axis].min()), float(df[axis].max())
+    handles = []
+    for j, (key, g) in enumerate(groups):
+        per = g.groupby(level.loc[g.index]).failed.agg(["sum", "count"]).sort_index()
         rate = per["sum"] / per["count"]
-        ci = np.array(
-            [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
-        )
-        ax.errorbar(
-            per.index,
-            rate,
-            yerr=np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate]),
-            marker="o",
-            ms=3,
-            lw=1.2,
-            elinewidth=0.6,
-            capsize=2,
-            alpha=0.85,
-            label=f"{key} ({int(per['sum'].sum())}/{len(g)} failed, "
-            f">= {int(per['count'].min())} per point)",
-        )
-    if axis.endswith("mass_scale"):
-        ax.set_xscale("log")
-        ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
-    ax.set_xlabel(_axis_label(df, axis))
-    ax.set_ylabel("failure rate (95 % Wilson interval)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"Failure rate against {axis}, {len(df)} rollouts", fontsize=10)
-    ax.legend(fontsize=7)
+        # a small sideways offset per controller, so that curves at the same rate stay apart
+        off = (j - (len(groups) - 1) / 2) * 0.012
+        x = per.index * (1 + off) if is_scale(axis) else per.index + off * (hi - lo or 1.0)
+        style = {"marker": _MARKERS[j % 8], "ls": _STYLES[j % 4], "ms": 4, "lw": 1.2}
+        total = f"{int(per['sum'].sum())}/{len(g)} failed"
+        if per["count"].max() == 1:  # one rollout per point: pass or fail, no interval
+            (line,) = ax.plot(
+                x, rate, alpha=0.9, label=f"{key} ({total}; 1 rollout per point)", **style
+            )
+            fails = rate > 0
+            ax.plot(x[fails], rate[fails], "x", color=line.get_color(), ms=9, mew=2)
+        else:
+            ci = np.array(
+                [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
+            )
+            bars = ax.errorbar(
+                x,
+                rate,
+                yerr=np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate]),
+                elinewidth=0.7,
+                capsize=2,
+                alpha=0.9,
+                label=f"{key} ({total}, >= {int(per['count'].min())} per point, "
+                "95 % Wilson interval)",
+                **style,
+            )
+            handles.append(bars)
+    if is_scale(axis):
+        scale_axis(ax, lo, hi)
+    ax.set_xlabel(_axis_label(df, axis) + (" (binned)" if binned else ""))
+    ax.set_ylabel("failure rate")
+    ax.set_ylim(-0.04, 1.04)
+    ax.set_title(
+        f"Failure rate against {axis}, {len(df)} rollouts (x: one rollout per point failed)",
+        fontsize=10,
+    )
+    ax.legend(
+        handles=handles,
+        fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0,
+    )
     ax.grid(alpha=0.3)
     _save(fig, out, f"failure_rate_vs_{axis}", written)
 

@@ -36,7 +36,14 @@ from ipcjax.sim.metrics import METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import SweepDesign, option_columns, rollout_table
 
-__all__ = ["run_sweep", "read_rollouts", "chunk_runner", "params_for_rows", "ROLLOUTS_FILE"]
+__all__ = [
+    "run_sweep",
+    "evaluate",
+    "read_rollouts",
+    "chunk_runner",
+    "params_for_rows",
+    "ROLLOUTS_FILE",
+]
 
 ROLLOUTS_FILE = "rollouts.parquet"
 _MANIFEST = "manifest.json"
@@ -135,6 +142,69 @@ def read_rollouts(out: str | Path) -> tuple[pd.DataFrame, dict]:
     return table.to_pandas(), meta
 
 
+def _check_sizes(chunk_size, lanes):
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+    if not (isinstance(lanes, int) and lanes >= 1):
+        raise ValueError(f"lanes = {lanes!r}: must be an integer >= 1")
+
+
+def _devices(devices: int | None) -> list:
+    available = jax.devices()
+    n_dev = len(available) if devices is None else devices
+    if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
+        raise ValueError(
+            f"devices = {devices!r}: must be between 1 and the {len(available)} "
+            "device(s) JAX sees (on CPU, set XLA_FLAGS="
+            "--xla_force_host_platform_device_count=N before starting)"
+        )
+    return available[:n_dev]
+
+
+def _structures(design: SweepDesign, table: pd.DataFrame):
+    """``(index, spec, rows)`` for each controller structure of the design."""
+    option_cols = option_columns(design.structures())
+    for s_idx, spec in enumerate(design.structures()):
+        taken = spec.option_dict()
+        mask = table.controller == spec.name
+        for col in option_cols:
+            same = table[col].isna() if col not in taken else table[col].eq(taken[col])
+            mask &= same.fillna(False).astype(bool)
+        yield s_idx, spec, table[mask]
+
+
+def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
+    """The rows of one chunk with their metrics (one call of the compiled runner)."""
+    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt))
+    runner = chunk_runner(config, devs, lanes)
+    params = params_for_rows(design, spec, block)
+    keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
+    params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
+    m = runner(params, keys)
+    return pd.concat([block.reset_index(drop=True), _metrics_frame(m, len(block))], axis=1)
+
+
+def evaluate(
+    design: SweepDesign,
+    *,
+    chunk_size: int = 4096,
+    devices: int | None = None,
+    lanes: int = DEFAULT_LANES,
+) -> pd.DataFrame:
+    """Every rollout of ``design``, in memory, nothing written: the same numbers as
+    :func:`run_sweep` (for analyses that build their own designs: sensitivities)."""
+    _check_sizes(chunk_size, lanes)
+    devs = _devices(devices)
+    table = rollout_table(design)
+    parts = [
+        _chunk(design, spec, rows.iloc[start : start + chunk_size], devs, lanes)
+        for _, spec, rows in _structures(design, table)
+        for start in range(0, len(rows), chunk_size)
+    ]
+    frame = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
+    return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
+
+
 def run_sweep(
     design: SweepDesign,
     out: str | Path,
@@ -160,19 +230,8 @@ def run_sweep(
         csv: also write ``rollouts.csv``.
         on_chunk: called with each chunk's name after it is computed (tests, logging).
     """
-    if not (isinstance(chunk_size, int) and chunk_size >= 1):
-        raise ValueError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
-    if not (isinstance(lanes, int) and lanes >= 1):
-        raise ValueError(f"lanes = {lanes!r}: must be an integer >= 1")
-    available = jax.devices()
-    n_dev = len(available) if devices is None else devices
-    if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
-        raise ValueError(
-            f"devices = {devices!r}: must be between 1 and the {len(available)} "
-            "device(s) JAX sees (on CPU, set XLA_FLAGS="
-            "--xla_force_host_platform_device_count=N before starting)"
-        )
-    devs = available[:n_dev]
+    _check_sizes(chunk_size, lanes)
+    devs = _devices(devices)
     out = Path(out)
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
@@ -191,40 +250,23 @@ def run_sweep(
     manifest_path.write_text(json.dumps(manifest, indent=1))
 
     table = rollout_table(design)
-    n_steps = n_steps_for(design.T, design.dt)
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # a text bar: no widget needed in a notebook
 
     bar = tqdm(total=len(table), unit="rollout", disable=quiet, smoothing=0.1)
     parts = []
-    width = n_dev * lanes
-    option_cols = option_columns(design.structures())
-    for s_idx, spec in enumerate(design.structures()):
-        taken = spec.option_dict()
-        mask = table.controller == spec.name
-        for col in option_cols:
-            same = table[col].isna() if col not in taken else table[col].eq(taken[col])
-            mask &= same.fillna(False).astype(bool)
-        rows = table[mask]
-        config = SimConfig(controller=spec, n_steps=n_steps)
-        runner = None
+    for s_idx, spec, rows in _structures(design, table):
         for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
             block = rows.iloc[start : start + chunk_size]
             name = f"s{s_idx:02d}-c{c_idx:06d}"
             path = chunk_dir / f"{name}.parquet"
             if resume and path.exists():
                 parts.append(pq.read_table(path).to_pandas())
-                bar.update(len(block))
-                continue
-            runner = runner or chunk_runner(config, devs, lanes)
-            params = params_for_rows(design, spec, block)
-            keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
-            params, keys = pad_to_lanes((params, keys), width)
-            m = runner(params, keys)
-            frame = pd.concat([block.reset_index(drop=True), _metrics_frame(m, len(block))], axis=1)
-            parts.append(_write_parquet(frame, path, {"chunk": name}))
+            else:
+                frame = _chunk(design, spec, block, devs, lanes)
+                parts.append(_write_parquet(frame, path, {"chunk": name}))
+                if on_chunk is not None:
+                    on_chunk(name)
             bar.update(len(block))
-            if on_chunk is not None:
-                on_chunk(name)
     bar.close()
     result = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
     metadata = {

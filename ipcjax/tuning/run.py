@@ -248,9 +248,6 @@ def _slug(method: str) -> str:
 
 
 def _loss_figure(searches, cfg, per_eval, out: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -276,9 +273,6 @@ def _loss_figure(searches, cfg, per_eval, out: Path):
 
 
 def _heldout_figure(df, cfg, out: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     designs = list(cfg.heldout)

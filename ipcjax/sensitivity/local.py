@@ -1,0 +1,121 @@
+"""Local sensitivities: exact derivatives of the metrics with respect to named
+parameters, at every rollout of a population.
+
+For each rollout of the population (a sweep design: masses, disturbances, seeds) and
+each metric ``f`` (angle and position RMS, control energy, the smooth chattering, the
+settling surrogate), ``df/dp`` for every named parameter ``p`` by forward-mode autodiff
+(``jax.jacfwd``) through the closed loop, vmapped over the population, and the elasticity
+``(df/dp) p / f`` (the percentage change of ``f`` per percent of ``p``). Seen over the
+population, each sensitivity is a distribution, not a number.
+
+A rollout that failed has metrics of its states before the failure; its derivatives are
+reported (``failed`` column) and left out of the figures' distributions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from ipcjax import space
+from ipcjax.control.registry import ControllerSpec
+from ipcjax.sim.params import SimConfig, n_steps_for
+from ipcjax.sim.rollout import rollout
+from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
+from ipcjax.sweep.engine import params_for_rows
+
+__all__ = ["DEFAULT_METRICS", "default_names", "local_sensitivities", "metric_function"]
+
+# The smooth metrics: derivatives exist (chattering and settling time through their
+# surrogates; SPEC §8's step-like metrics have none).
+DEFAULT_METRICS = (
+    "rms_theta",
+    "rms_x",
+    "control_energy",
+    "chattering_smooth",
+    "settling_surrogate_theta",
+)
+
+
+def default_names(controller: str) -> tuple[str, ...]:
+    """Every gain of the controller and every plant parameter."""
+    return tuple(n for n, i in space.names(controller).items() if i.group in ("gains", "plant"))
+
+
+def metric_function(config: SimConfig, names: Sequence[str], metrics: Sequence[str]):
+    """``f(v, params, key) -> (metrics (s,), failed)``, ``v`` the values of ``names``."""
+    names, metrics = tuple(names), tuple(metrics)
+
+    def f(v, params, key):
+        p = space.update(params, {n: v[i] for i, n in enumerate(names)})
+        m = rollout(config, p, key).metrics
+        return jnp.stack([getattr(m, k) for k in metrics]), m.failed
+
+    return f
+
+
+def local_sensitivities(
+    controller: str | ControllerSpec,
+    population: SweepDesign | None = None,
+    names: Sequence[str] | None = None,
+    metrics: Sequence[str] = DEFAULT_METRICS,
+    batch: int = 32,
+) -> pd.DataFrame:
+    """Derivatives and elasticities of ``metrics`` w.r.t. ``names`` over ``population``.
+
+    Args:
+        controller: the controller (name or spec).
+        population: the rollouts (default: the nominal scenario, 10 s, one seed).
+        names: dotted parameter names (default: every gain and plant parameter).
+        metrics: metric names (default :data:`DEFAULT_METRICS`).
+        batch: rollouts per compiled call.
+
+    Returns:
+        One row per rollout, metric and name: the population's columns, ``metric``,
+        ``name``, ``value`` (of the metric), ``derivative``, ``elasticity``, ``failed``.
+    """
+    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    population = population or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    design = dataclasses.replace(population, controllers=(spec.name,))
+    names = tuple(names or default_names(spec.name))
+    for n in names:
+        space.info(n, spec)  # unknown names fail here, in one line
+    table = rollout_table(design)
+    params = params_for_rows(design, spec, table)
+    keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
+    v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
+    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt))
+    f = metric_function(config, names, metrics)
+    jac = jax.jit(jax.vmap(jax.jacfwd(lambda v, p, k: f(v, p, k)[0])))
+    val = jax.jit(jax.vmap(f))
+    J, F, failed = [], [], []
+    for start in range(0, len(table), batch):
+        sl = slice(start, start + batch)
+        p = jax.tree.map(lambda x, sl=sl: jnp.asarray(x)[sl], params)
+        J.append(np.asarray(jac(jnp.asarray(v0[sl]), p, keys[sl])))
+        fv, fl = val(jnp.asarray(v0[sl]), p, keys[sl])
+        F.append(np.asarray(fv))
+        failed.append(np.asarray(fl))
+    J, F, failed = np.concatenate(J), np.concatenate(F), np.concatenate(failed)
+    rows = []
+    base = table.reset_index(drop=True)
+    for mi, metric in enumerate(metrics):
+        for ni, name in enumerate(names):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                elasticity = J[:, mi, ni] * v0[:, ni] / F[:, mi]
+            rows.append(
+                base.assign(
+                    metric=metric,
+                    name=name,
+                    value=F[:, mi],
+                    derivative=J[:, mi, ni],
+                    elasticity=elasticity,
+                    failed=failed,
+                )
+            )
+    return pd.concat(rows, ignore_index=True)

@@ -1,0 +1,68 @@
+"""Every notebook runs top to bottom at a small size, and is committed without outputs
+(issue 8)."""
+
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
+
+# The sizes the suite runs each notebook at: the notebook's parameters cell, shrunk.
+SMALL = {
+    "quickstart.ipynb": "T = 2.0\nSEEDS = 3\nMASS_POINTS = 3\nTUNE_STEPS = 2\nTUNE_T = 0.5\n",
+    "sensitivity.ipynb": (
+        "T = 2.0\nPOP_POINTS = 3\nPOP_SEEDS = 1\nOAT_POINTS = 4\nOAT_SEEDS = 1\nN_SOBOL = 8\n"
+    ),
+    "reproduce_paper.ipynb": "SEEDS = 2\nVARIANTS = 'default'\nT = 6.0\n",
+}
+
+
+def execute(path: Path, overrides: str | None = None, timeout: int = 900):
+    """Run a notebook in its own folder; ``overrides`` is placed right after the cell
+    tagged ``parameters`` (as papermill does). Returns the executed notebook."""
+    nb = nbformat.read(path, as_version=4)
+    if overrides:
+        i = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
+        nb.cells.insert(i + 1, nbformat.v4.new_code_cell(overrides))
+    client = NotebookClient(
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(path.parent)}},
+    )
+    client.execute()
+    return nb
+
+
+def test_every_notebook_is_listed():
+    assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(SMALL)
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_committed_without_outputs_and_with_a_parameters_cell(name):
+    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(not c.outputs and c.execution_count is None for c in code), "strip the outputs"
+    params = [c for c in code if "parameters" in c.metadata.get("tags", [])]
+    assert len(params) == 1
+    for line in SMALL[name].splitlines():  # the suite's sizes override names that exist
+        assert line.split("=")[0].strip() in params[0].source, line
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_notebook_runs_top_to_bottom(name):
+    nb = execute(NOTEBOOKS / name, SMALL[name])
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
+    ]
+    assert not errors
+    images = sum(
+        1
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "image/png" in o.get("data", {})
+    )
+    assert images >= 3, images  # every notebook shows its figures
