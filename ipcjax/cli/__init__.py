@@ -1,5 +1,5 @@
-"""Command line: ``ipcjax simulate | sweep | summarize | params | tune`` (also
-``python -m ipcjax``).
+"""Command line: ``ipcjax simulate | sweep | summarize | params | tune | worst-case |
+boundary`` (also ``python -m ipcjax``).
 
 Bad input never produces a traceback: every error is one line on stderr and exit status 2.
 """
@@ -15,7 +15,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> Parser:
-    from ipcjax.cli import params, simulate, sweep, tune
+    from ipcjax.cli import params, simulate, sweep, tune, worstcase
 
     parser = Parser(
         prog="ipcjax",
@@ -27,6 +27,7 @@ def build_parser() -> Parser:
     sweep.add_parsers(sub)
     params.add_parser(sub)
     tune.add_parser(sub)
+    worstcase.add_parsers(sub)
     return parser
 
 

@@ -47,9 +47,15 @@ class PlantParams:
     L: float = param(0.125, "m", "pendulum length, pivot to point mass (Table 1)", positive())
     g: float = param(9.8, "m/s^2", "gravitational acceleration (Table 1)", positive())
 
-    def scaled(self, cart_mass_scale=1.0, pole_mass_scale=1.0) -> PlantParams:
-        """The same plant with ``M`` and ``m`` multiplied by the given factors (traced-safe)."""
-        return dataclasses.replace(self, m=self.m * pole_mass_scale, M=self.M * cart_mass_scale)
+    def scaled(self, cart_mass_scale=1.0, pole_mass_scale=1.0, length_scale=1.0) -> PlantParams:
+        """The same plant with ``M``, ``m`` and ``L`` multiplied by the given factors
+        (traced-safe)."""
+        return dataclasses.replace(
+            self,
+            m=self.m * pole_mass_scale,
+            M=self.M * cart_mass_scale,
+            L=self.L * length_scale,
+        )
 
 
 class AffineTerms(NamedTuple):

@@ -33,6 +33,9 @@ class Scenario:
         positive(),
     )
     pole_mass_scale: float = param(1.0, "x nominal", "true pendulum mass / nominal m", positive())
+    length_scale: float = param(
+        1.0, "x nominal", "true pendulum length / nominal L (the controller keeps L)", positive()
+    )
     shock_amplitude: float = param(0.0, "N", "force of the rectangular shock")
     shock_onset: float = param(5.0, "s", "start of the shock", nonnegative())
     shock_duration: float = param(

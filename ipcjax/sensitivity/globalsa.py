@@ -43,7 +43,7 @@ from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_function
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
-from ipcjax.sweep.engine import evaluate, params_for_rows
+from ipcjax.sweep.engine import evaluate_points, params_for_rows
 
 __all__ = [
     "saltelli_sample",
@@ -233,9 +233,12 @@ def dgsm(
     return pd.DataFrame(rows)
 
 
+_BASE = SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+
+
 def _design(points: pd.DataFrame, controller, base: SweepDesign | None) -> SweepDesign:
     """One rollout per row of ``points`` (a zip design over its columns)."""
-    base = base or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    base = base or _BASE
     for name in points.columns:
         space.info(name, controller)  # the names must be parameters of this controller
     axes = tuple(Axis(name, values=tuple(points[name])) for name in points.columns)
@@ -247,8 +250,10 @@ def simulator_model(controller: str, base: SweepDesign | None = None) -> Callabl
     ``controller`` (seed ``base.first_seed``), run by the sweep engine in one design whose
     scenario, horizon and fixed values come from ``base``."""
 
+    base = base or _BASE
+
     def model(points: pd.DataFrame) -> pd.DataFrame:
-        return evaluate(_design(points, controller, base)).drop(columns=["rollout", "point"])
+        return evaluate_points(base, controller, points).drop(columns=["rollout"])
 
     return model
 

@@ -68,7 +68,7 @@ class _Carry(NamedTuple):
 def true_plant(params: SimParams):
     """The plant the rollout integrates: the nominal one scaled by the scenario (SPEC §7)."""
     sc = params.scenario
-    return params.plant.scaled(sc.cart_mass_scale, sc.pole_mass_scale)
+    return params.plant.scaled(sc.cart_mass_scale, sc.pole_mass_scale, sc.length_scale)
 
 
 def controller_model(config: SimConfig, params: SimParams) -> Model:

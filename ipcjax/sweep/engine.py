@@ -12,6 +12,7 @@ size or the number of devices.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -34,11 +35,12 @@ from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
 from ipcjax.sim.metrics import METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
-from ipcjax.sweep.design import SweepDesign, option_columns, rollout_table
+from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
 
 __all__ = [
     "run_sweep",
     "evaluate",
+    "evaluate_points",
     "read_rollouts",
     "chunk_runner",
     "params_for_rows",
@@ -203,6 +205,44 @@ def evaluate(
     ]
     frame = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
     return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
+
+
+def evaluate_points(
+    base: SweepDesign,
+    controller: str | ControllerSpec,
+    points: pd.DataFrame,
+    *,
+    chunk_size: int = 4096,
+    devices: int | None = None,
+    lanes: int = DEFAULT_LANES,
+) -> pd.DataFrame:
+    """One rollout per row of ``points`` (columns: parameter names, and optionally
+    ``seed``; default ``base.first_seed``), on ``base``'s scenario, horizon and fixed
+    values: the rows with their metrics, the same numbers as a sweep gives them."""
+    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    names = [c for c in points.columns if c != "seed"]
+    for name in names:
+        space.info(name, spec)  # a name this controller does not have fails here
+    design = dataclasses.replace(base, controllers=(spec.name,), axes=base.axes)
+    table = points.reset_index(drop=True).copy()
+    if "seed" not in table:
+        table["seed"] = base.first_seed
+    table.insert(0, "rollout", np.arange(len(table)))
+    _check_sizes(chunk_size, lanes)
+    devs = _devices(devices)
+    design = _with_axes(design, names)
+    parts = [
+        _chunk(design, spec, table.iloc[s : s + chunk_size], devs, lanes)
+        for s in range(0, len(table), chunk_size)
+    ]
+    frame = pd.concat(parts, ignore_index=True) if parts else table
+    return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
+
+
+def _with_axes(design: SweepDesign, names) -> SweepDesign:
+    """``design`` with axes over ``names`` (values irrelevant: rows carry them)."""
+    axes = tuple(Axis(n, values=(float(space.info(n).default),)) for n in names)
+    return dataclasses.replace(design, axes=axes or design.axes, kind="grid")
 
 
 def run_sweep(

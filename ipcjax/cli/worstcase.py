@@ -1,0 +1,214 @@
+"""``ipcjax worst-case`` and ``ipcjax boundary``: falsification and failure boundaries."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ipcjax.cli._common import number, positive_int
+
+__all__ = ["add_parsers"]
+
+
+def _range(text: str) -> tuple[float, float]:
+    import argparse
+
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return number(lo), number(hi)
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be LOW:HIGH, e.g. 0.25:4") from None
+
+
+def _common(p):
+    from ipcjax.control.registry import registered
+    from ipcjax.model.scenarios import SCENARIOS
+
+    p.add_argument("--controller", choices=registered(), required=True)
+    p.add_argument(
+        "--scenario",
+        choices=tuple(SCENARIOS),
+        default="nominal",
+        help="the preset the searched parameters modify",
+    )
+    p.add_argument("--T", type=number, default=10.0, help="horizon of every rollout, s")
+    p.add_argument("--out", default=None, help="output folder")
+
+
+def add_parsers(sub) -> None:
+    from ipcjax.worstcase.search import SEVERITIES
+
+    w = sub.add_parser(
+        "worst-case",
+        help="search a box of parameters for the worst case (gradient ascent, vs Monte Carlo)",
+        description="Falsification: many starts of gradient ascent (Adam through jax.grad) "
+        "on a smooth severity inside a box of named parameters; every reported point is "
+        "confirmed by an ordinary rollout. With --compare, Latin-hypercube Monte Carlo of "
+        "the same box at the same rollout cost.",
+    )
+    _common(w)
+    w.add_argument(
+        "--box",
+        required=True,
+        metavar="FILE.toml",
+        help="one [NAME] table with low, high (and log = true) per parameter",
+    )
+    w.add_argument("--starts", type=positive_int, default=16, help="starts, one batch")
+    w.add_argument("--steps", type=positive_int, default=20, help="Adam steps per start")
+    w.add_argument(
+        "--severity",
+        choices=SEVERITIES,
+        default="max_theta",
+        help="what to maximise (max_theta: soft max |theta| + failure barrier)",
+    )
+    w.add_argument("--seeds", type=positive_int, default=1, help="search seeds (0, 1, ...)")
+    w.add_argument(
+        "--grad-cost",
+        type=positive_int,
+        default=8,
+        help="rollouts a gradient evaluation counts as, for the equal-cost baseline",
+    )
+    w.add_argument(
+        "--compare",
+        action="store_true",
+        help="also Latin-hypercube Monte Carlo at the same rollout cost",
+    )
+    w.set_defaults(func=run_worst_case)
+
+    b = sub.add_parser(
+        "boundary",
+        help="where a controller starts to fail: bisection on one or two parameters",
+        description="One parameter: the critical value where failure starts, walking from "
+        "its nominal value up (or down) the range, bracketed and bisected for every seed. "
+        "Two parameters: the boundary curve, bisected along rays from the low corner, on a "
+        "grid sweep's failure map.",
+    )
+    _common(b)
+    b.add_argument("--param", required=True, help="the parameter, e.g. mass_scale")
+    b.add_argument(
+        "--range",
+        type=_range,
+        default=None,
+        metavar="LOW:HIGH",
+        help="its range (default for mass and length scales, shocks, theta0 ...)",
+    )
+    b.add_argument("--param2", default=None, help="a second parameter: trace a curve")
+    b.add_argument("--range2", type=_range, default=None, metavar="LOW:HIGH")
+    b.add_argument(
+        "--direction",
+        choices=("up", "down"),
+        default="up",
+        help="walk from the nominal value up or down the range",
+    )
+    b.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=8,
+        help="ELM seeds (controllers without a key run one)",
+    )
+    b.add_argument("--tolerance", type=number, default=1e-3, help="relative bracket width")
+    b.add_argument("--rays", type=positive_int, default=24, help="rays of a 2-D boundary")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.set_defaults(func=run_boundary)
+
+
+def _base(args):
+    import math
+
+    from ipcjax.sweep.design import Axis, SweepDesign
+
+    if not (args.T > 0 and math.isfinite(args.T)):
+        raise ValueError(f"--T = {args.T:g}: must be > 0 s and finite")
+    return SweepDesign(
+        axes=(Axis("theta0", values=(-0.05,)),),
+        scenario=args.scenario,
+        T=args.T,
+        seeds=getattr(args, "seeds", 1),
+    )
+
+
+def run_worst_case(args) -> int:
+    from ipcjax.worstcase.box import load_box
+    from ipcjax.worstcase.run import compare_searches, write_worst_case
+
+    box = load_box(args.box)
+    box.check(args.controller)
+    base = _base(args)
+    out = Path(args.out or Path("results") / "worst_case" / args.controller)
+    comparison, outcomes = compare_searches(
+        args.controller,
+        box,
+        starts=args.starts,
+        steps=args.steps,
+        kind=args.severity,
+        base=base,
+        seeds=range(args.seeds),
+        grad_cost=args.grad_cost,
+        compare=args.compare,
+    )
+    write_worst_case(args.controller, box, comparison, outcomes, args.severity, out)
+    g = outcomes[("gradient", 0)].points
+    cols = [d.name for d in box.dims] + ["failed", "failure_time", "max_abs_theta", "rms_theta"]
+    print(g[cols].head(5).to_string(index=False))
+    print(comparison.drop(columns=["controller"]).to_string(index=False))
+    print(f"wrote {out}/ (worst.csv, comparison.csv, summary.json, search_seed*.png)")
+    return 0
+
+
+def run_boundary(args) -> int:
+    from ipcjax import space
+    from ipcjax.sensitivity.inputs import Input
+    from ipcjax.worstcase.run import DEFAULT_RANGES, run_boundary
+
+    def dim(name, given, flag):
+        space.info(name, args.controller)
+        if given is None:
+            if name not in DEFAULT_RANGES:
+                raise ValueError(f"{flag}: {name} has no default range; give LOW:HIGH")
+            lo, hi, log = DEFAULT_RANGES[name]
+        else:
+            lo, hi = given
+            log = name.endswith("scale") and lo > 0
+        if not hi > lo:
+            raise ValueError(f"{flag} {lo:g}:{hi:g}: inverted or empty: HIGH must be > LOW")
+        decl = space.info(name, args.controller)
+        for v in (lo, hi):
+            if not (decl.range.contains(v) or v == decl.range.low):
+                raise ValueError(
+                    f"{flag} {lo:g}:{hi:g}: {v:g} outside {name}'s range {decl.allowed}"
+                )
+        return Input(name, lo, hi, log)
+
+    if not 0 < args.tolerance < 1:
+        raise ValueError(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")
+    x = dim(args.param, args.range, "--range")
+    y = dim(args.param2, args.range2, "--range2") if args.param2 else None
+    if y is not None and y.name == x.name:
+        raise ValueError(f"--param2 {y.name}: must differ from --param")
+    out = args.out or str(Path("results") / "boundary" / args.controller)
+    result = run_boundary(
+        args.controller,
+        x,
+        y,
+        base=_base(args),
+        seeds=args.seeds,
+        direction=args.direction,
+        tolerance=args.tolerance,
+        rays=args.rays,
+        out=out,
+    )
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    if y is None:
+        for k, v in result.items():
+            print(f"  {k:<18}{v}")
+    else:
+        print(
+            f"boundary of {args.controller} over {x.name} x {y.name}: "
+            f"{len(result['boundary'])} rays"
+        )
+    print(f"wrote {out}/")
+    return 0

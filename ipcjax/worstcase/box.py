@@ -1,0 +1,166 @@
+"""A box of named parameters to search: each one uniform between its bounds, in its value
+or its logarithm.
+
+A box file (TOML) has one table per name, with ``low``, ``high`` and optionally
+``log = true``; dotted names may be quoted (``["gains.k1"]``) or nested
+(``[gains.k1]``)::
+
+    [mass_scale]
+    low = 0.25
+    high = 4.0
+    log = true
+
+    [shock_amplitude]
+    low = 0.0
+    high = 10.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from ipcjax import space
+from ipcjax.sensitivity.inputs import Input
+
+__all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """Named dimensions; the unit cube ``[0, 1]^d`` maps onto them."""
+
+    dims: tuple[Input, ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "dims", tuple(self.dims))
+        if not self.dims:
+            raise ValueError("box: name at least one parameter with low and high")
+        names = [d.name for d in self.dims]
+        if len(set(names)) != len(names):
+            raise ValueError(f"box: {names}: each name may appear once")
+        for d in self.dims:
+            decl = space.info(d.name)  # unknown names fail here, with a hint
+            for end in ("low", "high"):
+                v = getattr(d, end)
+                if not (decl.range.contains(v) or v == decl.range.low):
+                    raise ValueError(f"box {d.name}: {end} = {v:g}: must be {decl.allowed}")
+
+    @property
+    def names(self) -> list[str]:
+        return [d.name for d in self.dims]
+
+    def check(self, controller) -> None:
+        """Every name must be a parameter of ``controller`` (its gains differ)."""
+        for n in self.names:
+            space.info(n, controller)
+
+    def from_unit(self, u: np.ndarray) -> pd.DataFrame:
+        """Values for points ``u`` (shape ``(n, d)``) of the unit cube."""
+        u = np.atleast_2d(u)
+        return pd.DataFrame({d.name: d.from_unit(u[:, k]) for k, d in enumerate(self.dims)})
+
+    def to_unit(self, values: pd.DataFrame) -> np.ndarray:
+        cols = []
+        for d in self.dims:
+            lo, hi = d.z_range
+            cols.append((d.to_z(values[d.name].to_numpy(float)) - lo) / (hi - lo))
+        return np.stack(cols, axis=1)
+
+    def from_theta(self, theta):
+        """Values (traced-safe) for unconstrained ``theta`` (shape ``(d,)``): a sigmoid onto
+        each range, so every point is inside the box."""
+        out = {}
+        for k, d in enumerate(self.dims):
+            lo, hi = d.z_range
+            z = lo + (hi - lo) / (1.0 + jnp.exp(-theta[k]))
+            out[d.name] = jnp.exp(z) if d.log else z
+        return out
+
+    @staticmethod
+    def to_theta(u: np.ndarray) -> np.ndarray:
+        """``theta`` of unit-cube points (kept off the faces, where theta is infinite)."""
+        u = np.clip(u, 1e-3, 1 - 1e-3)
+        return np.log(u / (1 - u))
+
+
+def box_from_dict(raw: dict, where: str = "box") -> Box:
+    """A box from parsed TOML: one ``{low, high[, log]}`` table per name."""
+    if not isinstance(raw, dict) or not raw:
+        raise ValueError(f"{where}: empty; give one [NAME] table with low and high per parameter")
+    dims = []
+
+    def visit(table, prefix):
+        for key, spec in table.items():
+            name = prefix + key
+            if not isinstance(spec, dict):
+                raise ValueError(f"{where} {name} = {spec!r}: must be a table with low and high")
+            if {"low", "high"} & set(spec):
+                bad = set(spec) - {"low", "high", "log"}
+                if bad:
+                    raise ValueError(
+                        f"{where} {name}: unknown key {sorted(bad)[0]!r}: allowed are low, "
+                        "high, log"
+                    )
+                lo, hi = spec.get("low"), spec.get("high")
+                for end, v in (("low", lo), ("high", hi)):
+                    if isinstance(v, bool) or not isinstance(v, int | float):
+                        raise ValueError(f"{where} {name}: {end} = {v!r}: must be a number")
+                if not (math.isfinite(lo) and math.isfinite(hi)) or not hi > lo:
+                    raise ValueError(
+                        f"{where} {name}: [{lo:g}, {hi:g}] is empty or inverted: high must be "
+                        "> low, both finite"
+                    )
+                log = spec.get("log", False)
+                if not isinstance(log, bool):
+                    raise ValueError(f"{where} {name}: log = {log!r}: must be true or false")
+                dims.append(Input(name, float(lo), float(hi), log))
+            elif spec:
+                visit(spec, name + ".")
+            else:
+                raise ValueError(f"{where} {name}: an empty table; needs low and high")
+
+    visit(raw, "")
+    try:
+        return Box(tuple(dims))
+    except ValueError as exc:
+        raise ValueError(
+            f"{where}: {exc}" if not str(exc).startswith(where) else str(exc)
+        ) from None
+
+
+def load_box(path: str | Path) -> Box:
+    """Read and check a box file."""
+    path = Path(path)
+    where = f"box {str(path)!r}"
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such file") from None
+    except (IsADirectoryError, UnicodeDecodeError):
+        raise ValueError(f"{where}: not a TOML text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{where}: malformed TOML: {exc}") from None
+    return box_from_dict(raw, where)
+
+
+# The paper's uncertainty set, widened as users ask: masses x0.25-x4 (the paper: up to
+# 300 %), a shock of up to 10 N (the paper: 7 N) at any time, a sinusoid of up to 2 N (the
+# paper: 1 N) and 0.5-6 rad/s, an initial angle within 0.1 rad (the paper: -0.05).
+PAPER_BOX = Box(
+    (
+        Input("mass_scale", 0.25, 4.0, log=True),
+        Input("shock_amplitude", 0.0, 10.0),
+        Input("shock_onset", 1.0, 8.0),
+        Input("shock_duration", 0.2, 1.5),
+        Input("periodic_amplitude", 0.0, 2.0),
+        Input("periodic_frequency", 0.5, 6.0, log=True),
+        Input("theta0", -0.1, 0.1),
+    )
+)

@@ -1,0 +1,282 @@
+"""Falsification by gradient ascent: the worst plant and disturbance inside a box.
+
+Many starts at once: a Latin-hypercube sample of the box, one vmapped batch; each start's
+point is ``sigmoid(theta)`` mapped onto the box (so every iterate is inside it), and
+optax's Adam climbs a smooth *severity* through the closed loop (``jax.grad``; the
+gradient of each start is clipped to norm 1). Severities:
+
+- ``"max_theta"`` (default): the soft maximum of ``|theta|`` over the horizon plus the
+  failure barrier (mean squared hinge past half the failure angle), which keeps rising as
+  the pendulum nears the failure angle;
+- ``"rms"``: the angle RMS; ``"settling"``: the settling surrogate (centroid time of
+  ``theta^2``); ``"energy"``: the control energy.
+
+Every point reported is confirmed by an ordinary rollout (the sweep engine's numbers):
+its failure flag and metrics come from the simulator, not from the surrogate.
+
+:func:`monte_carlo` is the baseline: a Latin hypercube of the same box with the same
+number of rollouts. A gradient evaluation counts as ``grad_cost`` rollouts (default 8: a
+gradient through a checkpointed 10 s rollout took 7-8 times a forward rollout's wall time
+on the 2-core CI machine); each comparison also measures the ratio and reports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pandas as pd
+from scipy.stats import qmc
+
+from ipcjax import space
+from ipcjax.control.registry import ControllerSpec
+from ipcjax.sim.params import SimConfig, n_steps_for
+from ipcjax.sim.rollout import rollout
+from ipcjax.sweep.design import Axis, SweepDesign
+from ipcjax.sweep.engine import base_params, evaluate_points
+from ipcjax.worstcase.box import Box
+
+__all__ = [
+    "SEVERITIES",
+    "severity",
+    "confirmed_severity",
+    "SearchOutcome",
+    "ascend",
+    "gradient_search",
+    "monte_carlo",
+    "distinct",
+]
+
+SEVERITIES = ("max_theta", "rms", "settling", "energy")
+DISTINCT = 0.05  # points closer than this in every unit-cube coordinate are one point
+
+
+def severity(m, kind: str, T: float) -> jax.Array:
+    """The smooth severity of rollout metrics ``m`` (higher is worse); ``m`` may be a
+    :class:`~ipcjax.sim.metrics.Metrics` or a table with the same columns."""
+    if kind == "max_theta":
+        return m.soft_max_abs_theta + m.failure_barrier / T
+    if kind == "rms":
+        return m.rms_theta
+    if kind == "settling":
+        return m.settling_surrogate_theta
+    if kind == "energy":
+        return m.control_energy
+    raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+
+
+def confirmed_severity(df: pd.DataFrame, kind: str, T: float) -> np.ndarray:
+    """The same quantity from an ordinary rollout's own metrics: ``max_abs_theta``,
+    ``rms_theta``, ``settling_time_theta`` (an unsettled rollout counts as ``T``),
+    ``control_energy``."""
+    if kind == "max_theta":
+        return df.max_abs_theta.to_numpy(float)
+    if kind == "rms":
+        return df.rms_theta.to_numpy(float)
+    if kind == "settling":
+        return np.nan_to_num(df.settling_time_theta.to_numpy(float), nan=T)
+    if kind == "energy":
+        return df.control_energy.to_numpy(float)
+    raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+
+
+def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
+    """Adam ascent of ``f(theta) -> (value, aux)`` from every row of ``theta0`` at once
+    (one vmapped batch), each row's gradient clipped to norm 1 and non-finite entries set
+    to 0.
+
+    Returns:
+        ``(thetas, values, aux)``, stacked over the ``steps + 1`` evaluated iterates:
+        shapes ``(steps + 1, starts, d)``, ``(steps + 1, starts)`` and aux's.
+    """
+
+    def neg(th):
+        value, aux = f(th)
+        return -value, aux
+
+    grad = jax.jit(jax.vmap(jax.value_and_grad(neg, has_aux=True)))
+    opt = optax.adam(learning_rate)
+    theta = jnp.asarray(theta0, float)
+    with jax.numpy_dtype_promotion("standard"):  # optax mixes int32 counts with floats
+        state = opt.init(theta)
+    update = jax.jit(opt.update)
+    thetas, values, auxes = [], [], []
+    for i in range(steps + 1):
+        (v, aux), g = grad(theta)
+        thetas.append(np.asarray(theta))
+        values.append(-np.asarray(v))
+        auxes.append(np.asarray(aux))
+        if i == steps:
+            break
+        g = jnp.where(jnp.isfinite(g), g, 0.0)  # a non-finite entry does not move its start
+        norm = jnp.linalg.norm(g, axis=1, keepdims=True)
+        g = g * jnp.minimum(1.0, 1.0 / jnp.maximum(norm, 1e-12))
+        with jax.numpy_dtype_promotion("standard"):
+            upd, state = update(g, state, theta)  # a descent step on -f
+        theta = optax.apply_updates(theta, upd)
+    return np.stack(thetas), np.stack(values), np.stack(auxes)
+
+
+def _rank(df: pd.DataFrame, kind: str, T: float) -> pd.DataFrame:
+    """Failures first (earliest first), then the worst confirmed severity."""
+    df = df.assign(confirmed_severity=confirmed_severity(df, kind, T))
+    key = np.where(df.failed, -1e9 + df.failure_time.fillna(0.0), -df.confirmed_severity)
+    return df.assign(_k=key).sort_values("_k", kind="stable").drop(columns="_k")
+
+
+def distinct(u: np.ndarray, threshold: float = DISTINCT) -> int:
+    """How many points of ``u`` (unit cube) are more than ``threshold`` apart (L-inf),
+    counted greedily."""
+    kept: list[np.ndarray] = []
+    for p in np.atleast_2d(u):
+        if all(np.max(np.abs(p - q)) > threshold for q in kept):
+            kept.append(p)
+    return len(kept)
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchOutcome:
+    """What a search found, all confirmed by ordinary rollouts."""
+
+    method: str
+    points: pd.DataFrame  # confirmed points, worst first: box values, metrics, severity
+    rollouts: int  # rollout budget spent (gradient evaluations x grad_cost)
+    first_failure: int | None  # rollouts spent when the first (confirmed) failure was found
+    failing_distinct: int  # distinct confirmed failing points found
+    seconds: float
+    history: pd.DataFrame | None = None  # per step and start: severity, failed (gradient)
+    trace: np.ndarray | None = None  # per sample, in order: surrogate severity (Monte Carlo)
+
+    @property
+    def worst(self) -> pd.Series:
+        return self.points.iloc[0]
+
+
+SHARPNESS = 1000.0  # 1/rad: the soft max is within log(n)/beta = 0.009 rad of the max (n = 1e4)
+
+
+def _design(base: SweepDesign | None, controller: str, sharpness: float) -> SweepDesign:
+    base = base or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    values = {"surrogate.beta_theta": sharpness, **base.values}  # the caller's value wins
+    return dataclasses.replace(base, controllers=(controller,), values=values)
+
+
+def gradient_search(
+    controller: str,
+    box: Box,
+    *,
+    starts: int = 16,
+    steps: int = 20,
+    learning_rate: float = 1.0,
+    kind: str = "max_theta",
+    base: SweepDesign | None = None,
+    seed: int = 0,
+    grad_cost: int = 8,
+    keep: int = 10,
+    sharpness: float = SHARPNESS,
+) -> SearchOutcome:
+    """Adam ascent of ``kind`` from ``starts`` Latin-hypercube points, ``steps`` steps.
+
+    Args:
+        controller: the controller under test.
+        box: where to search.
+        starts, steps: the batch of starts and the iteration budget.
+        learning_rate: Adam's step in the unconstrained (logit) coordinates: 1.0 crosses
+            the box in a few steps.
+        kind: the severity (:data:`SEVERITIES`).
+        base: scenario, horizon and fixed values (default: nominal, 10 s); ELM seed
+            ``base.first_seed``.
+        seed: seed of the Latin hypercube.
+        grad_cost: rollouts one gradient evaluation counts as.
+        keep: how many of the best confirmed points to report.
+        sharpness: ``surrogate.beta_theta`` of the soft maximum, unless ``base`` sets it.
+    """
+    if kind not in SEVERITIES:
+        raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    spec = ControllerSpec(controller)
+    box.check(spec)
+    design = _design(base, controller, sharpness)
+    T = design.T
+    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), checkpoint=True)
+    p0 = jax.tree.map(jnp.asarray, base_params(design, spec))
+    key = jax.random.key(design.first_seed)
+    u0 = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(starts)
+    theta = jnp.asarray(Box.to_theta(u0))
+
+    def objective(th):
+        m = rollout(config, space.update(p0, box.from_theta(th)), key).metrics
+        return severity(m, kind, T), m.failed
+
+    start = time.perf_counter()
+    thetas, sev, failed = ascend(objective, theta, steps=steps, learning_rate=learning_rate)
+    seconds = time.perf_counter() - start
+    u = 1.0 / (1.0 + np.exp(-thetas))
+
+    # The candidates: each start's best iterate, and every iterate the search saw fail.
+    best = np.argmax(np.where(failed, np.inf, sev), axis=0)
+    cand = [(int(best[j]), j) for j in range(starts)]
+    cand += [(int(s), int(j)) for s, j in zip(*np.nonzero(failed), strict=True)]
+    cand = sorted(set(cand))
+    pts = box.from_unit(np.stack([u[s, j] for s, j in cand]))
+    confirmed = evaluate_points(design, spec, pts).drop(columns=["rollout", "seed"])
+    confirmed = confirmed.assign(
+        step=[s for s, _ in cand],
+        start=[j for _, j in cand],
+        surrogate_severity=[float(sev[s, j]) for s, j in cand],
+    )
+    fails = confirmed[confirmed.failed]
+    order = fails.step * starts + fails.start
+    first = None if fails.empty else int((order.min() + 1) * grad_cost)
+    history = pd.DataFrame(
+        {
+            "step": np.repeat(np.arange(steps + 1), starts),
+            "start": np.tile(np.arange(starts), steps + 1),
+            "severity": sev.ravel(),
+            "failed": failed.ravel(),
+        }
+    )
+    return SearchOutcome(
+        "gradient ascent (Adam)",
+        _rank(confirmed, kind, T).head(keep).reset_index(drop=True),
+        (steps + 1) * starts * grad_cost,
+        first,
+        distinct(box.to_unit(fails)) if len(fails) else 0,
+        seconds,
+        history,
+    )
+
+
+def monte_carlo(
+    controller: str,
+    box: Box,
+    *,
+    rollouts: int,
+    kind: str = "max_theta",
+    base: SweepDesign | None = None,
+    seed: int = 0,
+    keep: int = 10,
+    sharpness: float = SHARPNESS,
+) -> SearchOutcome:
+    """A Latin hypercube of ``rollouts`` points of ``box``, run by the sweep engine."""
+    spec = ControllerSpec(controller)
+    box.check(spec)
+    design = _design(base, controller, sharpness)
+    u = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(rollouts)
+    start = time.perf_counter()
+    df = evaluate_points(design, spec, box.from_unit(u)).drop(columns=["seed"])
+    seconds = time.perf_counter() - start
+    fails = df[df.failed]
+    first = None if fails.empty else int(fails.rollout.min()) + 1
+    return SearchOutcome(
+        "Latin-hypercube Monte Carlo",
+        _rank(df.drop(columns=["rollout"]), kind, design.T).head(keep).reset_index(drop=True),
+        rollouts,
+        first,
+        distinct(box.to_unit(fails)) if len(fails) else 0,
+        seconds,
+        trace=np.asarray(severity(df, kind, design.T), float),
+    )
