@@ -1,91 +1,420 @@
-"""Rollout throughput of the lane-block engine against a plain ``jit(vmap)`` baseline,
-in the same run, and peak memory against the horizon.
+"""Closed-loop steps per second of ipcjax's sweep path against NumPy, numba and SciPy, in
+one run, and where the time goes.
 
-    python benchmarks/throughput.py [--n 512] [--T 10]
+    python benchmarks/throughput.py [--quick] [--out benchmarks/RESULTS.md]
 
-Prints rollouts/s (10 000-sample rollouts at T = 10 s) for: the baseline (one vmap over
-the whole batch, batch-size-dependent rounding), lane blocks of 8 and 32 on one device,
-and lane blocks of 8 sharded over every host device. Then the peak resident memory of a
-metrics-only batch at two horizons (flat in T by construction: metrics live in the carry).
+For ELM-HNFTSM and HNFTSM (RK4, dt 1 ms), float64 and float32, at batch sizes 64, 1 024,
+4 096 and 16 384 (``--quick``: 1 024 and 4 096):
+
+- **ipcjax**: ``ipcjax.sweep.engine.evaluate`` (the public sweep path, every device,
+  the default lane width), timed as a *marginal* rate between two horizons, so start-up
+  and compilation cancel out: rollouts x (n2 - n1) / (t2 - t1);
+- **NumPy**: ``numpy_loop.py``, the same loop vectorised over the batch;
+- **numba**: ``numba_loop.py``, parallel over the batch with 2 threads (optional: the
+  ``bench`` extra);
+- **SciPy**: one ``solve_ivp`` rollout (RK45 per sample under zero-order hold), for scale.
+
+The NumPy and numba loops are first checked against ipcjax to 1e-9 (float64). Then:
+compilation time per structure, that a second sweep does not compile again, peak memory
+against the horizon and the batch, the sweep engine's host-side share (rows, Parquet),
+the speed-up from 1 to all host devices, and the HLO of one step (what it computes, and the
+fraction of this machine's measured arithmetic rate it reaches). Prints the tables and
+writes them, with the machine, the versions and the command, to ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import platform
+import re
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform"
-        f"_device_count={os.cpu_count() or 1}"
-    ).strip()
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import numpy_loop  # noqa: E402
+import pandas as pd  # noqa: E402
+from _results import write_section  # noqa: E402
 
-import ipcjax  # noqa: E402
-from ipcjax.sim.batch import pad_to_lanes  # noqa: E402
-from ipcjax.sweep.engine import chunk_runner  # noqa: E402
+import ipcjax  # noqa: E402,F401  (one host device per core)
+from ipcjax.control import elm  # noqa: E402
+from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
+from ipcjax.sweep.engine import evaluate, evaluate_points, sweep_lanes  # noqa: E402
+
+try:
+    import numba
+    import numba_loop
+except ImportError:  # the bench extra is optional
+    numba = numba_loop = None
+
+SHOCK = {"shock_onset": 0.05, "shock_duration": 0.1, "shock_amplitude": 3.0}
 
 
-def _batch(params, n):
-    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), params)
-
-
-def _time(fn, *args):
-    jax.block_until_ready(fn(*args))  # compile and warm up
-    start = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    return time.perf_counter() - start
-
-
-def throughput(n: int, T: float):
-    config, params = ipcjax.build("elm-hnftsm", "shock", T=T)
-    P = _batch(params, n)
-    keys = jax.random.split(jax.random.key(0), n)
-    baseline = jax.jit(jax.vmap(lambda p, k: ipcjax.rollout(config, p, k).metrics))
-    rows = [("baseline jit(vmap), 1 device", _time(baseline, P, keys))]
-    dev = jax.devices()
-    for lanes, devices in ((8, dev[:1]), (32, dev[:1]), (8, dev)):
-        runner = chunk_runner(config, devices, lanes)
-        p, k = pad_to_lanes((P, keys), lanes * len(devices))
-        rows.append((f"lanes={lanes}, {len(devices)} device(s)", _time(runner, p, k)))
-    print(
-        f"elm-hnftsm, shock, {n} rollouts x {round(T / 1e-3)} samples, "
-        f"{jax.devices()[0].platform}, {os.cpu_count()} cores"
+def _design(controller, batch, T, dtype="float64"):
+    seeds = 8 if controller.startswith("elm") else 1
+    return SweepDesign(
+        axes=(Axis("mass_scale", 0.5, 3.0, num=batch // seeds, log=True),),
+        controllers=(controller,),
+        seeds=seeds,
+        T=T,
+        dtype=dtype,
+        values=SHOCK,
     )
-    for name, seconds in rows:
-        print(f"  {name:34s} {n / seconds:9.1f} rollouts/s  ({seconds:.2f} s)")
 
 
-def _peak_rss_child(n, T):
-    code = (
-        f"import jax, ipcjax; from ipcjax.sim.batch import batch_metrics; "
-        f"c,p=ipcjax.build('elm-hnftsm','shock',T={T}); "
-        f"P=jax.tree.map(lambda x: jax.numpy.broadcast_to(jax.numpy.asarray(x),"
-        f"({n},)+jax.numpy.shape(x)),p); "
-        f"jax.block_until_ready(batch_metrics(c,P,jax.random.split(jax.random.key(0),{n}))); "
-        f"import resource; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+def _features(batch):
+    st = [elm.init(jax.random.key(i), 20) for i in range(8)]
+    gamma = np.ascontiguousarray(np.stack([np.asarray(st[i % 8].gamma) for i in range(batch)]))
+    alpha = np.ascontiguousarray(np.stack([np.asarray(st[i % 8].alpha) for i in range(batch)], 1))
+    return gamma, alpha
+
+
+def check_baselines() -> float:
+    """Largest relative difference of the baselines' metrics from ipcjax's (float64)."""
+    B = 16
+    scales = np.geomspace(0.5, 3.0, B)
+    base = SweepDesign(
+        axes=(Axis("theta0", values=(-0.05,)),),
+        T=0.6,
+        values={"shock_onset": 0.2, "shock_duration": 0.2},
     )
-    env = dict(os.environ, XLA_FLAGS="")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    worst = 0.0
+    for c in ("hnftsm", "elm-hnftsm"):
+        pts = pd.DataFrame({"mass_scale": scales, "shock_amplitude": 3.0, "seed": np.arange(B)})
+        ref = evaluate_points(base, c, pts)
+        st = [elm.init(jax.random.key(i), 20) for i in range(B)]
+        gamma = np.ascontiguousarray(np.stack([np.asarray(s.gamma) for s in st]))
+        alpha = np.ascontiguousarray(np.stack([np.asarray(s.alpha) for s in st], 1))
+        e = c.startswith("elm")
+        outs = [
+            numpy_loop.rollout(
+                600, scales, (np.full(B, 3.0), 0.2, 0.2), gamma if e else None, alpha if e else None
+            )
+        ]
+        if numba_loop is not None:
+            r = numba_loop.rollout(600, scales, np.full(B, 3.0), 0.2, 0.2, gamma, alpha, e)
+            outs.append(dict(zip(("rms_x", "rms_theta", "control_energy"), r[:3], strict=False)))
+        for out in outs:
+            for k in ("rms_x", "rms_theta", "control_energy"):
+                worst = max(worst, float(np.max(np.abs(out[k] - ref[k]) / np.abs(ref[k]))))
+    if worst > 1e-9:
+        raise SystemExit(f"baselines disagree with ipcjax: {worst:.3g} > 1e-9")
+    return worst
+
+
+def jax_rate(controller, batch, dtype, T1, T2, devices=None) -> float:
+    for T in (T1, T2):  # compile both horizons
+        evaluate(_design(controller, batch, T, dtype), chunk_size=batch, devices=devices)
+    times = {}
+    for T in (T1, T2):
+        t = time.perf_counter()
+        df = evaluate(_design(controller, batch, T, dtype), chunk_size=batch, devices=devices)
+        times[T] = time.perf_counter() - t
+    return len(df) * round((T2 - T1) / 1e-3) / (times[T2] - times[T1])
+
+
+def numpy_rate(controller, batch, n=200) -> float:
+    scales = np.geomspace(0.5, 3.0, batch)
+    g, a = _features(batch) if controller.startswith("elm") else (None, None)
+    t = time.perf_counter()
+    numpy_loop.rollout(n, scales, (np.full(batch, 3.0), 0.05, 0.1), g, a)
+    return batch * n / (time.perf_counter() - t)
+
+
+def numba_rate(controller, batch, n=1000) -> float:
+    scales = np.geomspace(0.5, 3.0, batch)
+    g, a = _features(batch)
+    e = controller.startswith("elm")
+    numba_loop.rollout(10, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)  # compile
+    t = time.perf_counter()
+    numba_loop.rollout(n, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)
+    return batch * n / (time.perf_counter() - t)
+
+
+def scipy_rate(n=200) -> float:
+    from scipy.integrate import solve_ivp
+
+    x = np.array([0.0, 0.0, -0.05, 0.0])
+    beta = np.zeros((20, 1))
+    g, a = _features(1)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        u, S, _, H, g_sum = numpy_loop.control(x[:, None], beta, g, a, True)
+        F = float(u[0])
+        x = solve_ivp(
+            lambda t, s, F=F: numpy_loop.field(s[:, None], F, **numpy_loop.PLANT)[:, 0],
+            (0.0, 1e-3),
+            x,
+            rtol=1e-9,
+            atol=1e-12,
+        ).y[:, -1]
+        beta = beta + 1e-3 * numpy_loop.G["eta"] * g_sum * S * H
+    return n / (time.perf_counter() - t0)
+
+
+def compile_seconds(controller) -> tuple[float, float, float]:
+    """First sweep (compiles), second sweep of the same structure, and a third with other
+    values: the two later ones must cost the run time only."""
+    d1 = _design(controller, 256, 0.37)
+    t = time.perf_counter()
+    evaluate(d1, chunk_size=256)
+    first = time.perf_counter() - t
+    t = time.perf_counter()
+    evaluate(d1, chunk_size=256)
+    second = time.perf_counter() - t
+    d2 = SweepDesign(
+        axes=(
+            Axis(
+                "shock_amplitude", 0.0, 9.0, num=256 // (8 if controller.startswith("elm") else 1)
+            ),
+        ),
+        controllers=(controller,),
+        seeds=d1.seeds,
+        T=0.37,
+        scenario="shock",
+    )
+    t = time.perf_counter()
+    evaluate(d2, chunk_size=256)
+    third = time.perf_counter() - t
+    return first - second, second, third
+
+
+_RSS = """
+import sys, resource, ipcjax
+from ipcjax.sweep import Axis, SweepDesign
+from ipcjax.sweep.engine import evaluate
+B, T = int(sys.argv[1]), float(sys.argv[2])
+evaluate(SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=B // 8, log=True),),
+                     controllers=("elm-hnftsm",), seeds=8, T=T), chunk_size=B)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def peak_rss_mib(batch, T) -> float:
+    out = subprocess.run(
+        [sys.executable, "-c", _RSS, str(batch), str(T)], capture_output=True, text=True, check=True
+    )
     return int(out.stdout.strip().splitlines()[-1]) / 1024
 
 
-def main(argv=None):
+def host_overhead(batch=8192, T=2.0, repeats=3) -> tuple[float, float]:
+    """Best of ``repeats``: the engine in memory, and ``run_sweep`` writing its files."""
+    d = _design("elm-hnftsm", batch, T)
+    evaluate(d, chunk_size=1024)
+    compute, full = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            t = time.perf_counter()
+            evaluate(d, chunk_size=1024)
+            compute.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            run_sweep(d, Path(tmp) / f"run{i}", chunk_size=1024, quiet=True)
+            full.append(time.perf_counter() - t)
+    return min(compute), min(full)
+
+
+def step_cost(controller) -> dict:
+    """XLA's cost analysis and op counts of one closed-loop step (control, disturbance,
+    RK4, failure test, metrics) for one lane block."""
+    from ipcjax.control.registry import make
+    from ipcjax.model import disturbance, failure, integrate
+    from ipcjax.sim import metrics as M
+    from ipcjax.sim.loop import controller_model, true_plant
+
+    config, params = ipcjax.build(controller, "shock", T=0.5)
+    ctrl = make(config.controller)
+    lanes = sweep_lanes(jax.devices())
+
+    def one(p, x, state, acc, t):
+        model, plant = controller_model(config, p), true_plant(p)
+        alive = jnp.ones((), bool)
+        acc = M.add_state(acc, alive, t, x[0], x[2], 0.01, 0.005, p.surrogate, p.dt, 1.0)
+        u, state, info = ctrl.step(p.gains, model, state, x, t)
+        d = disturbance(p.scenario, t)
+        acc = M.add_control(acc, alive, u, info.d_hat - d, p.surrogate.eps_u)
+        new = integrate(plant, x, u, d, p.dt)
+        return new, state, acc, failure(new, p.limits)
+
+    def batch(p, key):
+        p = jax.tree.map(jnp.asarray, p)
+        state = ctrl.init(p.gains, controller_model(config, p), key)
+        x = jnp.array([0.0, 0.0, -0.05, 0.0])
+        acc = M.init(jnp.float64)
+        shifts = jnp.linspace(0.0, 1e-3, lanes)
+        return jax.vmap(lambda s: one(p, x + s, state, acc, 0.1))(shifts)
+
+    compiled = jax.jit(batch).lower(params, jax.random.key(0)).compile()
+    text = compiled.as_text()
+    ops = ("sine", "cosine", "exponential", "log", "power", "divide", "sqrt")
+    counts = {op: len(re.findall(rf" {op}\(", text)) for op in ops}
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    counts["flops"] = float(cost.get("flops", 0.0)) / lanes
+    counts["transcendentals"] = float(cost.get("transcendentals", 0.0)) / lanes
+    return counts
+
+
+def peak_flops() -> float:
+    """The rate of independent vectorised float64 multiply-adds, 64 per loop iteration, on
+    every device: this machine's practical arithmetic limit for XLA code."""
+    n_dev = len(jax.devices())
+    x = jnp.ones((n_dev, 4096), jnp.float64)
+
+    @jax.pmap
+    def chain(v):
+        def body(_, v):
+            for _ in range(64):
+                v = v * 0.9999999 + 1e-7
+            return v
+
+        return jax.lax.fori_loop(0, 500, body, v)
+
+    chain(x).block_until_ready()
+    t = time.perf_counter()
+    chain(x).block_until_ready()
+    return n_dev * 4096 * 500 * 64 * 2 / (time.perf_counter() - t)
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=512)
-    ap.add_argument("--T", type=float, default=10.0)
+    ap.add_argument("--quick", action="store_true", help="two batch sizes, short horizons (~2 min)")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a tiny run that only checks the script works (CI); its rates mean nothing",
+    )
+    ap.add_argument("--out", default=str(HERE / "RESULTS.md"), help="Markdown file to write")
     args = ap.parse_args(argv)
-    throughput(args.n, args.T)
-    for T in (2.0, 20.0):
-        print(
-            f"  peak RSS, {args.n} rollouts, T = {T:4.0f} s: {_peak_rss_child(args.n, T):7.0f} MiB"
+    t_start = time.perf_counter()
+    batches = (1024, 4096) if args.quick else (64, 1024, 4096, 16384)
+    T1, T2 = (0.25, 1.0) if args.quick else (0.5, 4.0)
+    ref_batch, rss_batches = 4096, (1024, 16384)
+    if args.smoke:
+        batches, (T1, T2), ref_batch, rss_batches = (64,), (0.02, 0.05), 64, (64, 128)
+    if numba is not None:
+        numba.set_num_threads(min(2, os.cpu_count() or 1))
+    lines = []
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    cpu = (
+        next(
+            (
+                ln.split(":", 1)[1].strip()
+                for ln in open("/proc/cpuinfo")
+                if ln.startswith("model name")
+            ),
+            platform.processor(),
         )
+        if Path("/proc/cpuinfo").exists()
+        else platform.processor()
+    )
+    devices = jax.devices()
+    say(
+        f"`python benchmarks/throughput.py{' --quick' if args.quick else ''}` on {os.cpu_count()} "
+        f"cores ({cpu}), {len(devices)} {devices[0].platform} device(s); jax {jax.__version__}, "
+        f"numpy {np.__version__}, numba {numba.__version__ if numba else 'not installed'}, "
+        f"python {platform.python_version()}. Lane width {sweep_lanes(devices)}. Marginal "
+        f"rates between T = {T1:g} s and {T2:g} s (ipcjax), dt = 1 ms, RK4."
+    )
+    say()
+    say(
+        f"Baselines checked against ipcjax first: largest relative difference "
+        f"{check_baselines():.1e} (rms_x, rms_theta, control energy; float64)."
+    )
+    say()
+    say(
+        "| controller | batch | ipcjax float64 | ipcjax float32 | NumPy | numba (2 threads) |"
+        " ipcjax / NumPy | ipcjax / numba | float32 / float64 |"
+    )
+    say("|---|---|---|---|---|---|---|---|---|")
+    rates = {}
+    for c in ("elm-hnftsm", "hnftsm"):
+        for b in batches:
+            j64 = jax_rate(c, b, "float64", T1, T2)
+            j32 = jax_rate(c, b, "float32", T1, T2)
+            npy = numpy_rate(c, b, 20 if args.smoke else 200)
+            nba = numba_rate(c, b, 50 if args.smoke else 1000) if numba else float("nan")
+            rates[(c, b)] = (j64, j32, npy, nba)
+            say(
+                f"| {c} | {b} | {j64 / 1e6:.2f} M | {j32 / 1e6:.2f} M | {npy / 1e6:.2f} M | "
+                f"{nba / 1e6:.2f} M | {j64 / npy:.1f}x | {j64 / nba:.2f}x | {j32 / j64:.2f}x |"
+            )
+    say()
+    say(
+        f"SciPy `solve_ivp`, one rollout, RK45 per 1 ms sample under zero-order hold: "
+        f"{scipy_rate(20 if args.smoke else 200):.0f} steps/s."
+    )
+    say()
+    say("### Compilation, recompilation, host overhead, devices, memory")
+    say()
+    for c in ("elm-hnftsm", "hnftsm"):
+        comp, again, other = compile_seconds(c)
+        say(
+            f"- {c}: compilation {comp:.2f} s per structure; the same sweep again "
+            f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s "
+            "(no recompilation: the compiled runner is cached per structure)."
+        )
+    compute, full = host_overhead(256, 0.1, 1) if args.smoke else host_overhead()
+    share = max(full - compute, 0.0) / full
+    say(
+        f"- Host side of `run_sweep` (rows, chunk and final Parquet files) for 8 192 rollouts "
+        f"of 2 s, best of 3: {full:.2f} s against {compute:.2f} s in memory "
+        f"({share:.0%} of the run)."
+    )
+    one = jax_rate("elm-hnftsm", ref_batch, "float64", T1, T2, devices=1)
+    allr = rates[("elm-hnftsm", ref_batch)][0]
+    say(
+        f"- 1 -> {len(devices)} host devices (ELM-HNFTSM, batch {ref_batch}): "
+        f"{one / 1e6:.2f} M -> {allr / 1e6:.2f} M steps/s ({allr / one:.2f}x)."
+    )
+    horizons = (0.1, 0.5) if args.smoke else (2.0, 20.0)
+    rss = {T: peak_rss_mib(ref_batch, T) for T in horizons}
+    rssb = {b: peak_rss_mib(b, horizons[0]) for b in rss_batches}
+    say(
+        f"- Peak RSS, {ref_batch} rollouts: {rss[horizons[0]]:.0f} MiB at T = {horizons[0]:g} s, "
+        f"{rss[horizons[1]]:.0f} MiB at T = {horizons[1]:g} s (flat in the horizon: metrics "
+        f"live in the scan carry); at T = {horizons[0]:g} s: "
+        + ", ".join(f"{v:.0f} MiB for {b} rollouts" for b, v in rssb.items())
+        + " (the JAX runtime and compiled code dominate)."
+    )
+    say()
+    say("### What one step computes")
+    say()
+    limit = peak_flops()
+    for c in ("elm-hnftsm", "hnftsm"):
+        h = step_cost(c)
+        flops, trans = h.pop("flops"), h.pop("transcendentals")
+        ops = ", ".join(f"{v} {k}" for k, v in h.items())
+        rate = rates[(c, ref_batch)][0]
+        say(
+            f"- {c}: one step compiles to {ops} (XLA computes sin and cos more than once: "
+            f"it duplicates them into fusions); cost analysis {flops:.0f} flops and "
+            f"{trans:.0f} transcendentals per lane. At {rate / 1e6:.2f} M steps/s that is "
+            f"{rate * flops / 1e9:.1f} GFLOP/s plus {rate * trans / 1e9:.2f} G "
+            f"transcendentals/s, against {limit / 1e9:.0f} GFLOP/s of independent "
+            f"vectorised multiply-adds on this machine ({rate * flops / limit:.0%} of it)."
+        )
+    say()
+    say(f"Run time {time.perf_counter() - t_start:.0f} s.")
+    if args.smoke:
+        title = "Smoke run (tiny sizes; the rates mean nothing)"
+    else:
+        title = f"Throughput on {devices[0].platform.upper()} ({os.cpu_count()} cores)"
+    write_section(args.out, title, "\n".join(lines))
+    print(f"wrote {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -13,9 +13,29 @@ The layout follows the model specification (``docs/model.md``):
 - :mod:`ipcjax.figures`, :mod:`ipcjax.cli`.
 """
 
+import os
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+
+def _use_every_core() -> None:
+    """One XLA CPU device per core, so that sweeps shard over all of them by default (XLA's
+    own threads do not scale the scan; sharding over host devices does, about 2x on 2
+    cores). ``IPCJAX_CPU_DEVICES=N`` chooses another number; an explicit
+    ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS`` wins; nothing changes if
+    JAX's backend is already running when ipcjax is imported."""
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    wanted = os.environ.get("IPCJAX_CPU_DEVICES") or os.cpu_count() or 1
+    try:
+        jax.config.update("jax_num_cpu_devices", int(wanted))
+    except Exception:  # noqa: BLE001 -- the backend started before us: keep what it has
+        pass
+
+
+_use_every_core()
 
 from ipcjax import space  # noqa: E402
 from ipcjax.api import build, jit_rollout, simulate  # noqa: E402

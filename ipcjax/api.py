@@ -1,7 +1,7 @@
 """One-call front door: build a validated configuration and run one rollout.
 
 ``simulate("elm-hnftsm", "shock")`` is what the command line and the studies call; code
-that sweeps or differentiates uses :func:`build` and :func:`ipcjax.sim.rollout`
+that sweeps or differentiates uses :func:`build` and :func:`ipcjax.sim.loop`
 directly, so that nothing is re-traced per parameter value.
 """
 
@@ -19,8 +19,8 @@ from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.batch import single_metrics
+from ipcjax.sim.loop import RolloutResult, rollout
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
-from ipcjax.sim.rollout import RolloutResult, rollout
 
 __all__ = ["build", "simulate", "evaluate", "jit_rollout"]
 
@@ -29,7 +29,7 @@ _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(named_scenario("nomi
 
 @functools.partial(jax.jit, static_argnums=0)
 def jit_rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
-    """:func:`ipcjax.sim.rollout`, compiled once per :class:`SimConfig`."""
+    """:func:`ipcjax.sim.loop`, compiled once per :class:`SimConfig`."""
     return rollout(config, params, key)
 
 

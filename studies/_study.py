@@ -3,16 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
-# One XLA host device per core, fixed before JAX starts, so a sweep fills every core.
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform"
-        f"_device_count={os.cpu_count() or 1}"
-    ).strip()
+# `import ipcjax` makes one XLA host device per core, so a sweep fills every core.
 
 
 def run(description: str, name: str, make_design, argv=None) -> int:

@@ -361,3 +361,39 @@ def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):
         for name in ("rms_x", "rms_theta", "control_energy", "max_abs_u"):
             assert row[name] == single[name], name
     assert df.groupby("plant.L").rms_theta.median().nunique() == 2  # the axis matters
+
+
+def test_sweep_lane_width_gives_the_numbers_of_simulate_width():
+    """Sweeps run wide lane blocks (128 on CPU) and simulate() runs 8: any vectorised width
+    gives the same numbers, which is what keeps a sweep row equal to a single rollout."""
+    from ipcjax.sweep.engine import SWEEP_LANES, evaluate
+
+    d = SweepDesign(
+        axes=(Axis("mass_scale", 0.5, 3.0, num=5, log=True),),
+        controllers=("elm-hnftsm", "hnftsm", "lqr"),
+        seeds=2,
+        T=1.0,
+        scenario="shock",
+        values={"shock_onset": 0.5, "shock_amplitude": 3.0},
+    )
+    narrow = evaluate(d, lanes=8)
+    for width in (2, 32, SWEEP_LANES["cpu"]):
+        pd.testing.assert_frame_equal(evaluate(d, lanes=width), narrow)
+    assert evaluate(d).equals(narrow)  # the default
+
+
+def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path):
+    base = {
+        "axes": {"mass_scale": {"values": [0.7, 2.0]}},
+        "T": 2.0,
+        "seeds": 2,
+        "controllers": ["hnftsm", "elm-hnftsm"],
+    }
+    f64 = run_sweep(design_from_dict(base), tmp_path / "64", quiet=True)
+    f32 = run_sweep(design_from_dict({**base, "dtype": "float32"}), tmp_path / "32", quiet=True)
+    assert f32.rms_theta.dtype == np.float32
+    for c, rtol in (("hnftsm", 1e-4), ("elm-hnftsm", 2e-2)):
+        a, b = f64[f64.controller == c], f32[f32.controller == c]
+        np.testing.assert_allclose(b.rms_theta, a.rms_theta, rtol=rtol)
+    with pytest.raises(ValueError, match="dtype = 'float16'"):
+        design_from_dict({**base, "dtype": "float16"})

@@ -31,28 +31,10 @@ def build_parser() -> Parser:
     return parser
 
 
-def _force_host_devices(argv):
-    """``--devices N`` on CPU needs N host devices, fixed before JAX starts its backend."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    for i, arg in enumerate(argv):
-        value = (
-            arg.split("=", 1)[1]
-            if arg.startswith("--devices=")
-            else (argv[i + 1] if arg == "--devices" and i + 1 < len(argv) else None)
-        )
-        if value and value.isdigit() and int(value) > 1:
-            flags = os.environ.get("XLA_FLAGS", "")
-            if "xla_force_host_platform_device_count" not in flags:
-                os.environ["XLA_FLAGS"] = (
-                    f"{flags} --xla_force_host_platform_device_count={value}"
-                ).strip()
-
-
 def main(argv=None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line writes figures to files; it never shows one
-    _force_host_devices(argv)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

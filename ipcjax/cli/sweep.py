@@ -29,10 +29,19 @@ def add_parsers(sub) -> None:
         "--devices",
         type=positive_int,
         default=None,
-        help="devices to shard over (default all; on CPU this also sets "
-        "XLA_FLAGS=--xla_force_host_platform_device_count=N)",
+        help="devices of this process to shard over (default all: on CPU, one per core)",
     )
     p.add_argument("--csv", action="store_true", help="also write rollouts.csv")
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one of several processes (jax.distributed.initialize: SLURM, cloud TPU and the "
+        "usual environment variables are detected; or give the three options below); every "
+        "process needs the same --out on a shared file system",
+    )
+    p.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0")
+    p.add_argument("--num-processes", type=positive_int, help="with --distributed: how many")
+    p.add_argument("--process-id", type=int, help="with --distributed: this one, 0 ... N-1")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_sweep)
     s = sub.add_parser(
@@ -45,12 +54,48 @@ def add_parsers(sub) -> None:
     s.set_defaults(func=run_summarize)
 
 
+def _initialize(args) -> None:
+    """``jax.distributed.initialize`` before JAX's backend starts (gloo collectives on CPU,
+    so that the processes can meet at a barrier)."""
+    import jax
+
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if any(v is not None for v in given) and not args.distributed:
+        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+    if not args.distributed:
+        return
+    if any(v is not None for v in given) and not all(v is not None for v in given):
+        raise ValueError(
+            "--distributed: give all of --coordinator, --num-processes, --process-id, or none "
+            "(to detect them from SLURM or the environment)"
+        )
+    if args.process_id is not None and not 0 <= args.process_id < args.num_processes:
+        raise ValueError(
+            f"--process-id {args.process_id}: must be in 0 ... {args.num_processes - 1}"
+        )
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    kw = {}
+    if args.coordinator:
+        kw = {
+            "coordinator_address": args.coordinator,
+            "num_processes": args.num_processes,
+            "process_id": args.process_id,
+        }
+    try:
+        jax.distributed.initialize(**kw)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"--distributed: could not start: {str(exc).splitlines()[0]}") from None
+
+
 def run_sweep(args) -> int:
+    import jax
+
     from ipcjax.report import write_report
     from ipcjax.sweep.design import load_design
     from ipcjax.sweep.engine import read_rollouts, run_sweep
 
     design = load_design(args.config)  # checked before anything is written
+    _initialize(args)
     out = Path(args.out or Path("results") / Path(args.config).stem)
     run_sweep(
         design,
@@ -61,6 +106,9 @@ def run_sweep(args) -> int:
         quiet=args.quiet,
         csv=args.csv,
     )
+    if jax.process_index() > 0:
+        print(f"process {jax.process_index()}: chunks written to {out}/chunks; process 0 writes")
+        return 0
     df, meta = read_rollouts(out)
     print(write_report(df, meta, out))
     print(f"wrote {out}")

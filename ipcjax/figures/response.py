@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ipcjax.sim.rollout import Trajectory
+from ipcjax.sim.loop import Trajectory
 
 __all__ = ["response_figure", "panel_figure", "PANELS"]
 

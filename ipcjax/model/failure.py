@@ -1,7 +1,7 @@
 """When a rollout has failed (SPEC §2): a non-finite state, or a limit crossed.
 
 A rollout fails when its state stops being finite, ``|theta| > theta_fail`` or
-``|x| > x_fail``. The simulator freezes a failed rollout (:mod:`ipcjax.sim.rollout`); this
+``|x| > x_fail``. The simulator freezes a failed rollout (:mod:`ipcjax.sim.loop`); this
 module only decides.
 """
 

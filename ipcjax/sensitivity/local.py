@@ -24,8 +24,8 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sim.rollout import rollout
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
 from ipcjax.sweep.engine import params_for_rows
 

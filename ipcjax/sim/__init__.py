@@ -2,9 +2,9 @@
 fixed-width lane blocks."""
 
 from ipcjax.sim.batch import batch_metrics, single_metrics
+from ipcjax.sim.loop import RolloutResult, Trajectory, rollout
 from ipcjax.sim.metrics import METRIC_NAMES, Metrics
 from ipcjax.sim.params import Settling, SimConfig, SimParams, n_steps_for
-from ipcjax.sim.rollout import RolloutResult, Trajectory, rollout
 
 __all__ = [
     "METRIC_NAMES",

@@ -15,9 +15,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams
-from ipcjax.sim.rollout import rollout
 
 __all__ = [
     "DEFAULT_LANES",

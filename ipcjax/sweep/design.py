@@ -132,6 +132,8 @@ class SweepDesign:
             12.0}}``, as a gains file holds them: :mod:`ipcjax.gainsfile`).
         first_seed: seeds run are ``first_seed .. first_seed + seeds - 1`` (held-out
             evaluations use other seeds than training).
+        dtype: ``"float64"`` (default) or ``"float32"`` (faster; metrics agree with
+            float64 to the tolerances in the README's Precision section).
     """
 
     axes: tuple[Axis, ...]
@@ -149,6 +151,7 @@ class SweepDesign:
     values: dict = dataclasses.field(default_factory=dict)
     gains: dict = dataclasses.field(default_factory=dict)
     first_seed: int = 0
+    dtype: str = "float64"
 
     def __post_init__(self):
         for name in ("axes", "controllers", *_OPTION_LISTS):
@@ -215,6 +218,8 @@ class SweepDesign:
             raise ValueError(f"first_seed = {self.first_seed!r}: must be an integer >= 0")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
+        if self.dtype not in ("float64", "float32"):
+            raise ValueError(f"dtype = {self.dtype!r}: must be one of float64, float32")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt = {self.dt!r}: must be > 0 s")
         if not (math.isfinite(self.T) and self.T >= self.dt):
@@ -322,6 +327,7 @@ _TOP_KEYS = {
     "set",
     "gains",
     "first_seed",
+    "dtype",
 }
 _AXIS_KEYS = {"low", "high", "num", "values", "log"}
 

@@ -32,7 +32,7 @@ from ipcjax import __version__, space
 from ipcjax.control.registry import ControllerSpec, make
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
-from ipcjax.sim.batch import DEFAULT_LANES, metrics_in_lanes, pad_to_lanes
+from ipcjax.sim.batch import metrics_in_lanes, pad_to_lanes
 from ipcjax.sim.metrics import METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
@@ -107,7 +107,7 @@ def _metrics_frame(m, n) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def _versions(devices) -> dict:
+def _versions(devices, processes: int = 1) -> dict:
     import numpy
     import scipy
 
@@ -119,7 +119,8 @@ def _versions(devices) -> dict:
         "pandas": pd.__version__,
         "python": platform.python_version(),
         "platform": devices[0].platform,
-        "devices": len(devices),
+        "devices": len(devices) * processes,
+        "processes": processes,
     }
 
 
@@ -144,6 +145,18 @@ def read_rollouts(out: str | Path) -> tuple[pd.DataFrame, dict]:
     return table.to_pandas(), meta
 
 
+# Lane-block width of a sweep, per platform: wide enough to amortise the scan's per-step
+# overhead (on 2 CPU cores 128 lanes run 3x faster than 8), a few thousand to fill a GPU.
+# Any width of 2 or more gives the same numbers here (tests/test_sweep.py checks 8 against
+# the sweep width), so a sweep row still equals ipcjax.simulate's rollout, which uses 8.
+SWEEP_LANES = {"cpu": 128, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
+
+
+def sweep_lanes(devices) -> int:
+    """The default lane width on these devices' platform."""
+    return SWEEP_LANES.get(devices[0].platform, 128)
+
+
 def _check_sizes(chunk_size, lanes):
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
@@ -152,13 +165,13 @@ def _check_sizes(chunk_size, lanes):
 
 
 def _devices(devices: int | None) -> list:
-    available = jax.devices()
+    available = jax.local_devices()  # this process's own (all of them in a single process)
     n_dev = len(available) if devices is None else devices
     if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
         raise ValueError(
             f"devices = {devices!r}: must be between 1 and the {len(available)} "
-            "device(s) JAX sees (on CPU, set XLA_FLAGS="
-            "--xla_force_host_platform_device_count=N before starting)"
+            "device(s) this process has (on CPU ipcjax makes one per core; "
+            "IPCJAX_CPU_DEVICES=N before starting chooses another number)"
         )
     return available[:n_dev]
 
@@ -177,7 +190,9 @@ def _structures(design: SweepDesign, table: pd.DataFrame):
 
 def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
     """The rows of one chunk with their metrics (one call of the compiled runner)."""
-    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt))
+    config = SimConfig(
+        controller=spec, n_steps=n_steps_for(design.T, design.dt), dtype=design.dtype
+    )
     runner = chunk_runner(config, devs, lanes)
     params = params_for_rows(design, spec, block)
     keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
@@ -191,12 +206,13 @@ def evaluate(
     *,
     chunk_size: int = 4096,
     devices: int | None = None,
-    lanes: int = DEFAULT_LANES,
+    lanes: int | None = None,
 ) -> pd.DataFrame:
     """Every rollout of ``design``, in memory, nothing written: the same numbers as
     :func:`run_sweep` (for analyses that build their own designs: sensitivities)."""
-    _check_sizes(chunk_size, lanes)
     devs = _devices(devices)
+    lanes = sweep_lanes(devs) if lanes is None else lanes
+    _check_sizes(chunk_size, lanes)
     table = rollout_table(design)
     parts = [
         _chunk(design, spec, rows.iloc[start : start + chunk_size], devs, lanes)
@@ -214,7 +230,7 @@ def evaluate_points(
     *,
     chunk_size: int = 4096,
     devices: int | None = None,
-    lanes: int = DEFAULT_LANES,
+    lanes: int | None = None,
 ) -> pd.DataFrame:
     """One rollout per row of ``points`` (columns: parameter names, and optionally
     ``seed``; default ``base.first_seed``), on ``base``'s scenario, horizon and fixed
@@ -228,8 +244,9 @@ def evaluate_points(
     if "seed" not in table:
         table["seed"] = base.first_seed
     table.insert(0, "rollout", np.arange(len(table)))
-    _check_sizes(chunk_size, lanes)
     devs = _devices(devices)
+    lanes = sweep_lanes(devs) if lanes is None else lanes
+    _check_sizes(chunk_size, lanes)
     design = _with_axes(design, names)
     parts = [
         _chunk(design, spec, table.iloc[s : s + chunk_size], devs, lanes)
@@ -245,33 +262,51 @@ def _with_axes(design: SweepDesign, names) -> SweepDesign:
     return dataclasses.replace(design, axes=axes or design.axes, kind="grid")
 
 
+def _barrier(name: str) -> None:
+    """Wait for every process of a multi-process run (a JAX multihost barrier)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
 def run_sweep(
     design: SweepDesign,
     out: str | Path,
     *,
     chunk_size: int = 1024,
     devices: int | None = None,
-    lanes: int = DEFAULT_LANES,
+    lanes: int | None = None,
     resume: bool = False,
     quiet: bool = False,
     csv: bool = False,
     on_chunk: Callable[[str], None] | None = None,
-) -> pd.DataFrame:
+) -> pd.DataFrame | None:
     """Run every rollout of ``design`` and return the tidy table (one row per rollout).
+
+    In a multi-process run (``jax.distributed.initialize`` called before, every process
+    given the same ``out`` on a shared file system) each process computes every
+    ``process_count``-th chunk on its own devices and writes it to ``out/chunks/``;
+    process 0 then waits for all of them (a multihost barrier), writes the final table and
+    returns it, the others return ``None``. A rollout's numbers do not depend on which
+    process, device or chunk ran it.
 
     Args:
         design: the experiment.
         out: output folder (``chunks/``, ``manifest.json``, ``rollouts.parquet``).
         chunk_size: rollouts per chunk (>= 1): the unit of writing and of loss on interrupt.
-        devices: how many of ``jax.devices()`` to shard over (default all).
-        lanes: lane-block width (see :mod:`ipcjax.batch`).
+        devices: how many of this process's devices to shard over (default all).
+        lanes: lane-block width (see :mod:`ipcjax.sim.batch`; default per platform,
+            :data:`SWEEP_LANES`).
         resume: keep the chunks already in ``out`` (the design must be the same).
         quiet: no progress bar.
         csv: also write ``rollouts.csv``.
         on_chunk: called with each chunk's name after it is computed (tests, logging).
     """
-    _check_sizes(chunk_size, lanes)
     devs = _devices(devices)
+    lanes = sweep_lanes(devs) if lanes is None else lanes
+    _check_sizes(chunk_size, lanes)
+    rank, n_proc = jax.process_index(), jax.process_count()
     out = Path(out)
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
@@ -283,23 +318,29 @@ def run_sweep(
                 f"--resume: {str(out)!r} holds a different sweep (design, chunk "
                 "size or lanes differ); use a new --out or drop --resume"
             )
-    elif not resume and chunk_dir.exists() and any(chunk_dir.iterdir()):
-        for stale in chunk_dir.glob("*.parquet"):
-            stale.unlink()
-    chunk_dir.mkdir(parents=True, exist_ok=True)
-    manifest_path.write_text(json.dumps(manifest, indent=1))
+    if rank == 0:
+        if not resume and chunk_dir.exists() and any(chunk_dir.iterdir()):
+            for stale in chunk_dir.glob("*.parquet"):
+                stale.unlink()
+        chunk_dir.mkdir(parents=True, exist_ok=True)
+        _write_text(manifest_path, json.dumps(manifest, indent=1))
+    _barrier("ipcjax-sweep-start")  # nobody computes before the folder is clean
 
     table = rollout_table(design)
     from tqdm import tqdm  # a text bar: no widget needed in a notebook
 
-    bar = tqdm(total=len(table), unit="rollout", disable=quiet, smoothing=0.1)
-    parts = []
+    bar = tqdm(total=len(table), unit="rollout", disable=quiet or rank > 0, smoothing=0.1)
+    parts, names, g = [], [], 0
     for s_idx, spec, rows in _structures(design, table):
         for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
             block = rows.iloc[start : start + chunk_size]
             name = f"s{s_idx:02d}-c{c_idx:06d}"
+            names.append(name)
+            mine, g = g % n_proc == rank, g + 1
             path = chunk_dir / f"{name}.parquet"
-            if resume and path.exists():
+            if not mine:
+                pass
+            elif resume and path.exists():
                 parts.append(pq.read_table(path).to_pandas())
             else:
                 frame = _chunk(design, spec, block, devs, lanes)
@@ -308,10 +349,15 @@ def run_sweep(
                     on_chunk(name)
             bar.update(len(block))
     bar.close()
+    _barrier("ipcjax-sweep-chunks")  # every chunk is on disk
+    if rank > 0:
+        return None
+    if n_proc > 1:  # the other processes' chunks, from the shared folder
+        parts = [pq.read_table(chunk_dir / f"{n}.parquet").to_pandas() for n in names]
     result = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
     metadata = {
         "design": design.to_dict(),
-        "versions": _versions(devs),
+        "versions": _versions(devs, n_proc),
         "chunk_size": chunk_size,
         "lanes": lanes,
     }
@@ -321,3 +367,9 @@ def run_sweep(
         result.to_csv(tmp, index=False)
         os.replace(tmp, out / "rollouts.csv")
     return result
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)

@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
-from ipcjax.sim.rollout import rollout
 from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.engine import params_for_rows
 from ipcjax.tuning.parametrize import Parametrization

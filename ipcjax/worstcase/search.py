@@ -34,8 +34,8 @@ from scipy.stats import qmc
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sim.rollout import rollout
 from ipcjax.sweep.design import Axis, SweepDesign
 from ipcjax.sweep.engine import base_params, evaluate_points
 from ipcjax.worstcase.box import Box

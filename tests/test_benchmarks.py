@@ -1,0 +1,26 @@
+"""The benchmark scripts run (a tiny smoke size; no timing is asserted, ever)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+
+
+@pytest.mark.slow
+def test_throughput_smoke_run_checks_its_baselines_and_writes_its_table(tmp_path):
+    out = tmp_path / "RESULTS.md"
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "throughput.py"), "--smoke", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    text = out.read_text()
+    assert "## Smoke run" in text
+    assert "Baselines checked against ipcjax first" in text
+    assert "| elm-hnftsm | 64 |" in text and "| hnftsm | 64 |" in text
+    assert "no recompilation" in text
