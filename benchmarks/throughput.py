@@ -188,13 +188,14 @@ def compile_seconds(controller) -> tuple[float, float, float]:
 
 
 _RSS = """
-import sys, resource, ipcjax
+import sys, ipcjax
 from ipcjax.sweep import Axis, SweepDesign
 from ipcjax.sweep.engine import evaluate
 B, T = int(sys.argv[1]), float(sys.argv[2])
 evaluate(SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=B // 8, log=True),),
                      controllers=("elm-hnftsm",), seeds=8, T=T), chunk_size=B)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM: this process's own peak (ru_maxrss would carry this benchmark's, its parent's)
+print([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1])
 """
 
 

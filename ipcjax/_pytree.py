@@ -21,6 +21,8 @@ import math
 import jax
 import numpy as np
 
+from ipcjax.errors import BadInput
+
 __all__ = [
     "Range",
     "Constraint",
@@ -155,7 +157,7 @@ def check(name: str, value, ok, allowed: str) -> None:
         good = np.asarray(ok(arr), dtype=bool)
     if not np.all(good):
         bad = arr[~good] if arr.ndim else arr
-        raise ValueError(f"{name} = {format_value(bad)}: must be {allowed}")
+        raise BadInput(f"{name} = {format_value(bad)}: must be {allowed}")
 
 
 def param_specs(cls) -> dict[str, ParamSpec]:
@@ -180,7 +182,7 @@ def validate(obj, prefix: str | None = None) -> None:
         if not np.all(good):
             i = np.flatnonzero(~np.broadcast_to(good, arrays[0].shape))[0] if good.ndim else ()
             shown = [float(a.ravel()[i]) if a.ndim else float(a) for a in arrays]
-            raise ValueError(
+            raise BadInput(
                 f"{prefix}{c.fields[0]} = {shown[0]:g}: must be {c.allowed(prefix, *shown)}"
             )
 

@@ -15,12 +15,13 @@ import jax
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec, entry
+from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.batch import single_metrics
 from ipcjax.sim.loop import RolloutResult, rollout
-from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
+from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 
 __all__ = ["build", "simulate", "evaluate", "jit_rollout"]
 
@@ -80,7 +81,7 @@ def build(
             named[key] = overrides.pop(key)
     if overrides:
         key = sorted(overrides)[0]
-        raise ValueError(
+        raise BadInput(
             f"{key} = {overrides[key]!r}: not an option of controller {spec.name} "
             f"(options: {', '.join(spec.entry.options) or 'none'}) nor a scenario field"
         )
@@ -102,6 +103,7 @@ def build(
         limits=Limits(theta_fail=theta_fail, x_fail=x_fail),
     )
     params = space.update(params, {**named, **(values or {})})
+    check_initial_state(params)
     return config, params
 
 
@@ -124,7 +126,9 @@ def simulate(
 
 def evaluate(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
     """One rollout of a built configuration, its metrics computed exactly as a sweep's
-    (and its trajectory too if ``config.record``)."""
+    (and its trajectory too if ``config.record``). A start outside the failure limits is
+    refused (:func:`~ipcjax.sim.params.check_initial_state`)."""
+    check_initial_state(params)
     # The metrics are computed as a sweep computes them (lane blocks, ipcjax.sim.batch), so
     # a single rollout and the same rollout inside a sweep agree to the last bit.
     metrics = single_metrics(dataclasses.replace(config, record=False), params, key)

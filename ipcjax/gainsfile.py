@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ipcjax._pytree import param_specs
 from ipcjax.control.registry import entry
+from ipcjax.errors import BadInput
 
 __all__ = ["read_gains", "write_gains", "gains_from_values"]
 
@@ -38,17 +39,17 @@ def gains_from_values(controller: str, values: dict[str, float], where: str = ""
         field = _normalise(name)[len("gains.") :]
         if field not in specs:
             takes = ", ".join(f"gains.{f}" for f in specs)
-            raise ValueError(
+            raise BadInput(
                 f"{where}gains.{field}: controller {controller} has no such gain "
                 f"(its gains: {takes})"
             )
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where}gains.{field} = {value!r}: must be a number")
+            raise BadInput(f"{where}gains.{field} = {value!r}: must be a number")
         fields[field] = float(value)
     try:
         return cls(**fields)
     except ValueError as exc:
-        raise ValueError(f"{where}{exc}") from None
+        raise BadInput(f"{where}{exc}") from None
 
 
 def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, dict[str, float]]:
@@ -63,22 +64,22 @@ def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, di
     try:
         raw = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"{where}no such file") from None
+        raise BadInput(f"{where}no such file") from None
     except IsADirectoryError:
-        raise ValueError(f"{where}is a folder, not a JSON file") from None
+        raise BadInput(f"{where}is a folder, not a JSON file") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{where}malformed JSON: {exc}") from None
+        raise BadInput(f"{where}malformed JSON: {exc}") from None
     if not isinstance(raw, dict) or not isinstance(raw.get("gains"), dict):
-        raise ValueError(f'{where}must be an object with "controller" and a "gains" object')
+        raise BadInput(f'{where}must be an object with "controller" and a "gains" object')
     name = raw.get("controller")
     if not isinstance(name, str):
-        raise ValueError(f'{where}"controller" must name a controller')
+        raise BadInput(f'{where}"controller" must name a controller')
     try:
         entry(name)
     except ValueError as exc:
-        raise ValueError(f"{where}{exc}") from None
+        raise BadInput(f"{where}{exc}") from None
     if controller is not None and name != controller:
-        raise ValueError(f"{where}holds gains of {name}, not of {controller}")
+        raise BadInput(f"{where}holds gains of {name}, not of {controller}")
     gains = gains_from_values(name, raw["gains"], where)
     values = {f"gains.{f}": float(getattr(gains, f)) for f in param_specs(type(gains))}
     given = {_normalise(n) for n in raw["gains"]}
@@ -92,7 +93,7 @@ def write_gains(path: str | Path, controller: str, gains, provenance: dict | Non
     gains = {_normalise(n): float(v) for n, v in gains.items()}
     for n, v in gains.items():
         if not math.isfinite(v):
-            raise ValueError(f"{n} = {v}: a gains file holds finite numbers only")
+            raise BadInput(f"{n} = {v}: a gains file holds finite numbers only")
     gains_from_values(controller, gains)  # never write what could not be read back
     body = {"controller": controller, "gains": gains}
     if provenance:

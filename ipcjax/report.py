@@ -1,4 +1,10 @@
-"""Tables and figures of a finished sweep, rebuilt from its saved rollouts alone."""
+"""Tables and figures of a finished sweep, rebuilt from its saved rollouts alone.
+
+The table is read group by group (one controller structure at a time) with
+``pyarrow.dataset``: only the columns the statistics use, only one group's rows in memory,
+so a summary of a million rollouts needs about 100 bytes per rollout. The worst rows are
+then fetched whole by their ids.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +12,19 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.dataset as ds
 
-from ipcjax.control.registry import spec_label
+from ipcjax.control.registry import option_names, spec_label
 from ipcjax.figures.sweep import write_figures
-from ipcjax.sweep.stats import robustness_margin, structure_keys, summarize, worst_rollouts
+from ipcjax.sweep.stats import SUMMARY_METRICS, robustness_margin, summarize, worst_rollouts
+from ipcjax.sweep.store import rollouts_dataset
 
-__all__ = ["write_report"]
+__all__ = ["write_report", "summary_markdown"]
+
+# What the statistics and figures read of each rollout (besides keys and axes).
+_COLUMNS = ("rollout", "seed", "failed", "failure_time", "settling_time_theta", *SUMMARY_METRICS)
 
 
 def _fmt(v, digits=4):
@@ -20,60 +33,123 @@ def _fmt(v, digits=4):
     return str(v)
 
 
-def write_report(df: pd.DataFrame, meta: dict, out: str | Path, figures: bool = True) -> str:
-    """Write ``summary.csv``, ``summary.md``, ``worst.csv``, ``margins.csv`` and figures;
-    return the Markdown summary."""
-    out = Path(out)
-    design = meta["design"]
+def _group_filter(keys, values):
+    expr = None
+    for k, v in zip(keys, values, strict=True):
+        term = pc.field(k).is_null() if v is None else pc.field(k) == v
+        expr = term if expr is None else expr & term
+    return expr
+
+
+def _constant(value, n: int):
+    """A key column of one value: a category for a string (1 byte a row), a nullable
+    integer for an integer option (``n_hidden``), missing where a controller lacks it."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return pd.array(np.full(n, value), dtype="Int64")
+    return pd.Categorical(np.full(n, value, dtype=object))
+
+
+def _read_groups(path: Path, axes: list[str]):
+    """``(keys, [slim frame of each structure])``, in table order."""
+    dataset = ds.dataset(path, format="parquet")
+    keys = ["controller"] + [c for c in option_names() if c in dataset.schema.names]
+    distinct: dict[tuple, None] = {}  # the structures, in table order, one batch at a time
+    # one thread: peak memory does not then depend on how many readers ran at once
+    for batch in dataset.to_batches(columns=keys, use_threads=False):
+        combos = pa.Table.from_batches([batch]).group_by(keys, use_threads=False).aggregate([])
+        distinct.update(dict.fromkeys(tuple(r[k] for k in keys) for r in combos.to_pylist()))
+    columns = list(dict.fromkeys([*axes, *_COLUMNS]))
+    frames = []
+    for values in distinct:
+        table = dataset.to_table(
+            columns=columns, filter=_group_filter(keys, values), use_threads=False
+        )
+        frame = table.to_pandas(self_destruct=True)
+        del table
+        # the keys are one value per group: categories (1 byte a row), not a string per row
+        for i, (k, v) in enumerate(zip(keys, values, strict=True)):
+            frame.insert(i, k, _constant(v, len(frame)))
+        frames.append(frame)
+    return keys, dataset, frames
+
+
+def summary_markdown(summary, margins, design, n, keys) -> str:
     axes = [a["name"] for a in design["axes"]]
-    summary = summarize(df)
-    summary.to_csv(out / "summary.csv", index=False)
-    worst = worst_rollouts(df)
-    worst.to_csv(out / "worst.csv", index=False)
-    margins = pd.concat([robustness_margin(df, a) for a in axes], ignore_index=True)
-    margins.to_csv(out / "margins.csv", index=False)
+
+    def name(r) -> str:
+        return spec_label(r["controller"], {k: r[k] for k in keys[1:]})
 
     lines = [
-        f"# Sweep summary: {len(df)} rollouts",
+        f"# Sweep summary: {n} rollouts",
         "",
         f"Scenario '{design['scenario']}', axes {', '.join(axes)}, design "
         f"'{design['kind']}', T = {design['T']:g} s, dt = {design['dt']:g} s, "
         f"{design['seeds']} ELM seeds per point (controllers without an ELM: one "
         "rollout per point). Quantiles over the rollouts that did not fail; failure "
-        "rate with a 95 % Wilson interval; settling time of the angle (band 0.005 rad) "
-        "with unsettled rollouts censored.",
+        "rate with a 95 % Wilson interval; 95 % interval of the median from order "
+        "statistics. Settling of the angle (band 0.005 rad) over the rollouts that did "
+        "not fail: 'not settled' is the fraction of them still outside the band at T "
+        "(censored there); the settling median is the Kaplan-Meier median.",
         "",
         "| controller | rollouts | failed | failure rate [95 % CI] "
-        "| angle RMS median [IQR] (rad) | position RMS median (m) | control energy "
-        "median (N^2 s) | not settled | settling median (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| angle RMS median [95 % CI] (rad) | angle RMS IQR q25 - q75 (rad) "
+        "| position RMS median (m) | control energy median (N^2 s) "
+        "| not settled (fraction of survivors) | settling median (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    keys = structure_keys(df)
-
-    def name(r) -> str:
-        return spec_label(r["controller"], {k: r[k] for k in keys[1:]})
-
     for _, r in summary.iterrows():
         lines.append(
-            f"| {name(r)} | {r.n_rollouts} | "
-            f"{r.n_failed} | {r.failure_rate:.3f} [{r.failure_rate_lo:.3f}, "
-            f"{r.failure_rate_hi:.3f}] | {_fmt(r.rms_theta_median)} [{_fmt(r.rms_theta_q25)}, "
-            f"{_fmt(r.rms_theta_q75)}] | {_fmt(r.rms_x_median)} | "
+            f"| {name(r)} | {r.n_rollouts} | {r.n_failed} | {r.failure_rate:.3f} "
+            f"[{r.failure_rate_lo:.3f}, {r.failure_rate_hi:.3f}] | {_fmt(r.rms_theta_median)} "
+            f"[{_fmt(r.rms_theta_median_ci_lo)}, {_fmt(r.rms_theta_median_ci_hi)}] | "
+            f"{_fmt(r.rms_theta_q25)} - {_fmt(r.rms_theta_q75)} | {_fmt(r.rms_x_median)} | "
             f"{_fmt(r.control_energy_median)} | {_fmt(r.not_settled_fraction, 3)} | "
             f"{_fmt(r.settling_time_theta_median)} |"
         )
     lines += [
         "",
+        "n/a: no value exists (every rollout failed, so there is no survivor to take a "
+        "quantile of; or half or more never settled, so the median settling time is "
+        "beyond T).",
+        "",
         "Robustness margin: the largest tested value up to which the failure rate "
-        "stays <= 5 % (walking up from the smallest tested value).",
+        "stays <= 5 % (walking up from the smallest tested value). A margin of n/a "
+        "means the failure rate is above 5 % already at the smallest tested value.",
         "",
         "| controller | axis | margin | largest tested |",
         "|---|---|---|---|",
     ]
     for _, r in margins.iterrows():
         lines.append(f"| {name(r)} | {r.axis} | {_fmt(r.margin)} | {_fmt(r.tested_max)} |")
-    text = "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n"
+
+
+def write_report(out: str | Path, figures: bool = True) -> str:
+    """Write ``summary.csv``, ``summary.md``, ``worst.csv``, ``margins.csv`` and figures of
+    the sweep in ``out`` (from its ``rollouts.parquet``); return the Markdown summary."""
+    out = Path(out)
+    path, meta = rollouts_dataset(out)
+    design = meta["design"]
+    axes = [a["name"] for a in design["axes"]]
+    keys, dataset, frames = _read_groups(path, axes)
+    summaries, worst_ids, margins = [], [], []
+    for g in frames:
+        summaries.append(summarize(g))
+        worst_ids.append(worst_rollouts(g).rollout.to_numpy())
+        margins += [robustness_margin(g, a) for a in axes]
+    summary = pd.concat(summaries, ignore_index=True)
+    summary.to_csv(out / "summary.csv", index=False)
+    ids = np.concatenate(worst_ids)
+    worst = dataset.to_table(filter=pc.field("rollout").isin(pa.array(ids))).to_pandas()
+    order = {r: i for i, r in enumerate(ids)}
+    worst = worst.iloc[np.argsort([order[r] for r in worst.rollout])].reset_index(drop=True)
+    worst.to_csv(out / "worst.csv", index=False)
+    margins = pd.concat(margins, ignore_index=True)
+    margins.to_csv(out / "margins.csv", index=False)
+    n = sum(len(g) for g in frames)
+    text = summary_markdown(summary, margins, design, n, keys)
     (out / "summary.md").write_text(text)
     if figures:
-        write_figures(df, design, out / "figures")
+        whole = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+        write_figures(whole, design, out / "figures")
     return text

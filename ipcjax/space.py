@@ -27,6 +27,7 @@ import numpy as np
 
 from ipcjax._pytree import Range, check, is_concrete, param_specs, positive
 from ipcjax.control.registry import ControllerSpec, entry, registered
+from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import Scenario
@@ -111,10 +112,10 @@ def names(controller: str | ControllerSpec | None = None) -> dict[str, ParamInfo
     return {**_group(_gains_cls(controller), "gains", ("gains",)), **common}
 
 
-def _unknown(name: str, known) -> ValueError:
+def _unknown(name: str, known) -> BadInput:
     close = difflib.get_close_matches(name, list(known), n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ValueError(f"parameter {name!r}: unknown{hint}; `ipcjax params` lists every name")
+    return BadInput(f"parameter {name!r}: unknown{hint}; `ipcjax params` lists every name")
 
 
 def info(name: str, controller: str | ControllerSpec | None = None) -> ParamInfo:
@@ -128,7 +129,7 @@ def info(name: str, controller: str | ControllerSpec | None = None) -> ParamInfo
             cls = _gains_cls(controller)
             takes = ", ".join(cls.prefix + f for f in param_specs(cls))
             cname = controller.name if isinstance(controller, ControllerSpec) else controller
-            raise ValueError(f"{name}: controller {cname} has no such gain (its gains: {takes})")
+            raise BadInput(f"{name}: controller {cname} has no such gain (its gains: {takes})")
         raise _unknown(name, known)
     common = _common()
     if name in common:
@@ -180,7 +181,7 @@ def _resolve(params: SimParams, name: str) -> ParamInfo:
             takes = ", ".join(cls.prefix + f for f in specs)
             owners = [c for c in registered() if entry(c).gains is cls]
             whose = f"controller {owners[0]}" if owners else cls.__name__
-            raise ValueError(f"{name}: {whose} has no such gain (its gains: {takes})")
+            raise BadInput(f"{name}: {whose} has no such gain (its gains: {takes})")
         return _group(cls, "gains", ("gains",))[name]
     common = _common()
     if name not in common:
@@ -194,7 +195,7 @@ def get(params: SimParams, name: str):
     if i.sets:
         values = [get(params, n) for n in i.sets]
         if is_concrete(values) and not all(np.array_equal(values[0], v) for v in values[1:]):
-            raise ValueError(f"{name} is not defined here: {', '.join(i.sets)} differ")
+            raise BadInput(f"{name} is not defined here: {', '.join(i.sets)} differ")
         return values[0]
     return _leaf(params, i.path)
 

@@ -2,38 +2,68 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
+
+from ipcjax.cli._common import Parser, file_error, positive_int
 
 # `import ipcjax` makes one XLA host device per core, so a sweep fills every core.
 
 
 def run(description: str, name: str, make_design, argv=None) -> int:
     """``make_design(full: bool, args) -> SweepDesign``; returns an exit status."""
-    parser = argparse.ArgumentParser(description=description)
+    parser = Parser(prog=name, description=description)
     parser.add_argument("--full", action="store_true", help="the large version")
-    parser.add_argument("--out", default=f"results/{name}")
-    parser.add_argument("--chunk-size", type=int, default=1024)
-    parser.add_argument("--resume", action="store_true", help="keep finished chunks")
+    parser.add_argument(
+        "--out",
+        default=f"results/{name}",
+        help="output folder (a rerun replaces the study's earlier results there)",
+    )
+    parser.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        default=1024,
+        help="rollouts per chunk: the unit of writing, and all an interruption can lose",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue an interrupted run: keep finished chunks"
+    )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
+    import pyarrow.parquet as pq
+
     from ipcjax.report import write_report
-    from ipcjax.sweep.engine import read_rollouts, run_sweep
+    from ipcjax.sweep.engine import run_sweep
+    from ipcjax.sweep.interrupt import Interrupted
+    from ipcjax.sweep.store import rollouts_dataset
 
     try:
         design = make_design(args.full, args)
         start = time.perf_counter()
         run_sweep(
-            design, args.out, chunk_size=args.chunk_size, resume=args.resume, quiet=args.quiet
+            design,
+            args.out,
+            chunk_size=args.chunk_size,
+            resume=args.resume,
+            overwrite=not args.resume,  # a study's folder is its own: a rerun replaces it
+            quiet=args.quiet,
+            load=False,
         )
-        df, meta = read_rollouts(args.out)
-        print(write_report(df, meta, args.out))
+        print(write_report(args.out))
+        path, meta = rollouts_dataset(args.out)
+        n = pq.ParquetFile(path).metadata.num_rows
     except ValueError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"{name}: error: {file_error(exc)}", file=sys.stderr)
+        return 2
+    except Interrupted as exc:
+        exc.resume_hint = f"python {sys.argv[0]} {' '.join(argv or sys.argv[1:])} --resume"
+        print(f"{name}: {exc}", file=sys.stderr)
+        return exc.exit_status
     print(
-        f"{len(df)} rollouts in {time.perf_counter() - start:.1f} s on "
+        f"{n} rollouts in {time.perf_counter() - start:.1f} s on "
         f"{meta['versions']['devices']} {meta['versions']['platform']} device(s); "
         f"wrote {args.out}/ (rollouts.parquet, summary.csv/.md, figures/)"
     )

@@ -11,7 +11,6 @@ the medians, never averaged in. Writes ``table3.csv``, ``table3.md`` and ``fig*.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 import ipcjax
+from ipcjax.cli._common import Parser, positive_int
 from ipcjax.control import entry
 from ipcjax.paper import REPRODUCTION_TOLERANCE, TABLE3
 from ipcjax.sim import batch_metrics, metrics
@@ -192,14 +192,11 @@ def figures(out: Path, composition: str = "hierarchical", elm_law: str = "lyapun
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--seeds", type=int, default=200, help="ELM seeds per cell (>= 1)")
-    parser.add_argument("--out", default="results/table3")
+    parser = Parser(prog="table3", description=__doc__.splitlines()[1])
+    parser.add_argument("--seeds", type=positive_int, default=200, help="ELM seeds per cell")
+    parser.add_argument("--out", default="results/table3", help="output folder")
     parser.add_argument("--no-figures", action="store_true", help="the table only")
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        print(f"table3: error: --seeds = {args.seeds}: must be >= 1", file=sys.stderr)
-        return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     df = table(args.seeds)

@@ -18,11 +18,11 @@ Writes ``OUT/<controller>/`` and ``OUT/paper_targets/`` (reports, gains files, f
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
+from ipcjax.cli._common import Parser, positive_int
 from ipcjax.paper import TABLE3
 from ipcjax.sweep.design import Axis, SweepDesign
 from ipcjax.tuning.config import default_config, default_heldout
@@ -95,8 +95,8 @@ def _paper_table(result) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=40, help="Adam iterations per run (>= 1)")
+    ap = Parser(prog="tune_gains", description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=positive_int, default=40, help="Adam iterations per run")
     ap.add_argument("--out", default="results/tuning", help="output folder")
     ap.add_argument("--skip-paper", action="store_true", help="skip part 2")
     ap.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")

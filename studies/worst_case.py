@@ -19,7 +19,6 @@ Writes ``OUT/`` (per-controller search folders, ``critical_mass.csv``, figures,
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from ipcjax.cli._common import Parser, positive_int  # noqa: E402
 from ipcjax.control import CONTROLLERS  # noqa: E402
 from ipcjax.figures.worstcase import critical_figure  # noqa: E402
 from ipcjax.sensitivity import Input  # noqa: E402
@@ -87,11 +87,13 @@ def _fmt_mass(row) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--starts", type=int, default=8, help="gradient starts per search")
-    ap.add_argument("--steps", type=int, default=10, help="Adam steps per start")
-    ap.add_argument("--seeds", type=int, default=2, help="search seeds per controller")
-    ap.add_argument("--critical-seeds", type=int, default=4, help="ELM seeds per critical mass")
+    ap = Parser(prog="worst_case", description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=positive_int, default=8, help="gradient starts per search")
+    ap.add_argument("--steps", type=positive_int, default=10, help="Adam steps per start")
+    ap.add_argument("--seeds", type=positive_int, default=2, help="search seeds per controller")
+    ap.add_argument(
+        "--critical-seeds", type=positive_int, default=4, help="ELM seeds per critical mass"
+    )
     ap.add_argument("--out", default="results/worst_case", help="output folder")
     args = ap.parse_args(argv)
     for name in ("starts", "steps", "seeds", "critical_seeds"):

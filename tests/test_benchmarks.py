@@ -24,3 +24,19 @@ def test_throughput_smoke_run_checks_its_baselines_and_writes_its_table(tmp_path
     assert "Baselines checked against ipcjax first" in text
     assert "| elm-hnftsm | 64 |" in text and "| hnftsm | 64 |" in text
     assert "no recompilation" in text
+
+
+@pytest.mark.slow
+def test_scale_smoke_run_measures_every_phase(tmp_path):
+    out = tmp_path / "RESULTS.md"
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "scale.py"), "--sizes", "100,1000"]
+        + ["--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    text = out.read_text()
+    assert "## Scale on CPU" in text and "| 1,000 |" in text
+    assert "Peak RSS grows by" in text

@@ -1,7 +1,9 @@
 """Every earlier number, bit for bit (issue 6: "must not change").
 
 The reference files in ``tests/data/`` were written by the code before the issue-6
-refactor (see ``tests/data/reference_platform.json`` for the commit, JAX version and CPU).
+refactor (see ``tests/data/reference_platform.json`` for the commit, JAX version and CPU);
+the sweep tables were regenerated once since, in issue 11, for a change in the last bits
+that ``reference_platform.json`` ("regenerated") records and bounds.
 A difference here means a change in what a rollout computes: if an issue allows it, say so
 and regenerate with the commands in ``reference_platform.json``.
 """
@@ -174,7 +176,8 @@ def test_mass_sweep_study_unchanged(tmp_path):
     _assert_frames_equal_bitwise(new, old, ["controller", "mass_scale", "seed"], METRICS)
     new_s = pd.read_csv(out / "summary.csv")
     old_s = pd.read_csv(DATA / "mass_sweep_summary_before.csv")
-    numeric = [c for c in old_s.columns if c not in ("controller", "composition", "elm_law")]
+    labels = ("controller", "composition", "elm_law", "switching")
+    numeric = [c for c in old_s.columns if c not in labels]
     _assert_frames_equal_bitwise(new_s, old_s, ["controller"], numeric)
 
 

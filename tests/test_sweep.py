@@ -363,23 +363,30 @@ def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):
     assert df.groupby("plant.L").rms_theta.median().nunique() == 2  # the axis matters
 
 
-def test_sweep_lane_width_gives_the_numbers_of_simulate_width():
-    """Sweeps run wide lane blocks (128 on CPU) and simulate() runs 8: any vectorised width
-    gives the same numbers, which is what keeps a sweep row equal to a single rollout."""
+def test_one_lane_width_everywhere_keeps_long_sliding_mode_rows_equal_to_simulate():
+    """Widths may differ in the last bits (grown by sliding mode into visible ones over a
+    long horizon), so simulate(), batches and sweeps share the platform's width: over a
+    10 s shock horizon every sweep row still equals its single rollout bit for bit."""
+    from ipcjax.sim.batch import default_lanes
     from ipcjax.sweep.engine import SWEEP_LANES, evaluate
 
+    assert default_lanes("cpu") == SWEEP_LANES["cpu"] == 128
     d = SweepDesign(
-        axes=(Axis("mass_scale", 0.5, 3.0, num=5, log=True),),
-        controllers=("elm-hnftsm", "hnftsm", "lqr"),
+        axes=(Axis("mass_scale", values=(0.4, 2.7)),),
+        controllers=("elm-hnftsm", "hsmc"),
         seeds=2,
-        T=1.0,
+        T=10.0,
         scenario="shock",
-        values={"shock_onset": 0.5, "shock_amplitude": 3.0},
     )
-    narrow = evaluate(d, lanes=8)
-    for width in (2, 32, SWEEP_LANES["cpu"]):
-        pd.testing.assert_frame_equal(evaluate(d, lanes=width), narrow)
-    assert evaluate(d).equals(narrow)  # the default
+    df = evaluate(d)
+    for _, row in df.iterrows():
+        single = metrics.to_dict(
+            ipcjax.simulate(
+                row.controller, "shock", seed=int(row.seed), T=10.0, mass_scale=row.mass_scale
+            ).metrics
+        )
+        for name in ("rms_x", "rms_theta", "control_energy", "chattering", "max_abs_u"):
+            assert row[name] == single[name], (row.controller, name)
 
 
 def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path):

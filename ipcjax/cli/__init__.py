@@ -1,7 +1,10 @@
 """Command line: ``ipcjax simulate | sweep | summarize | params | tune | worst-case |
 boundary`` (also ``python -m ipcjax``).
 
-Bad input never produces a traceback: every error is one line on stderr and exit status 2.
+Bad input never produces a traceback: a :class:`~ipcjax.errors.BadInput` or a file-system
+error is one line on stderr and exit status 2. Anything else is a bug of ours: one line
+saying so, exit status 1, and the traceback in a log file for the report. An interrupt
+(Ctrl-C, SIGTERM) is one line too, exit status 128 + the signal number (130 for Ctrl-C).
 """
 
 from __future__ import annotations
@@ -9,7 +12,7 @@ from __future__ import annotations
 import os
 import sys
 
-from ipcjax.cli._common import Parser
+from ipcjax.cli._common import Parser, file_error
 
 __all__ = ["main", "build_parser"]
 
@@ -20,9 +23,9 @@ def build_parser() -> Parser:
     parser = Parser(
         prog="ipcjax",
         description="JAX-vectorised Monte Carlo robustness analysis of inverted-pendulum "
-        "controllers.",
+        "controllers. `ipcjax COMMAND --help` describes each command.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     simulate.add_parser(sub)
     sweep.add_parsers(sub)
     params.add_parser(sub)
@@ -31,19 +34,61 @@ def build_parser() -> Parser:
     return parser
 
 
+def _internal_error(exc: BaseException) -> int:
+    """Say it is our bug, keep the traceback in a log file for the report."""
+    import tempfile
+    import time
+    import traceback
+
+    log = os.path.join(
+        tempfile.gettempdir(), f"ipcjax-error-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+    )
+    try:
+        with open(log, "w") as f:
+            f.write(f"ipcjax {' '.join(sys.argv[1:])}\n\n")
+            traceback.print_exception(exc, file=f)
+        where = f"traceback in {log}"
+    except OSError:
+        where = "no log file could be written"
+    first = (str(exc).splitlines() or [""])[0][:200]
+    print(
+        f"ipcjax: internal error, please report ({type(exc).__name__}: {first}; {where})",
+        file=sys.stderr,
+    )
+    return 1
+
+
 def main(argv=None) -> int:
     import matplotlib
 
+    from ipcjax.errors import BadInput
+    from ipcjax.sweep.interrupt import Interrupted
+
     matplotlib.use("Agg")  # the command line writes figures to files; it never shows one
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:  # a bare `ipcjax`: what can I type?
+        parser.print_help(sys.stderr)
+        return 2
     try:
         return args.func(args)
     except BrokenPipeError:  # `ipcjax params | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (ValueError, OSError) as exc:
+    except BadInput as exc:
         print(f"ipcjax: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"ipcjax: error: {file_error(exc)}", file=sys.stderr)
+        return 2
+    except Interrupted as exc:
+        print(f"ipcjax: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("ipcjax: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - everything else is our bug: say so
+        return _internal_error(exc)
 
 
 if __name__ == "__main__":

@@ -6,14 +6,48 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["Parser", "number", "positive_int", "name_value", "add_set_option"]
+__all__ = [
+    "Parser",
+    "number",
+    "positive_int",
+    "seed",
+    "name_value",
+    "add_set_option",
+    "file_error",
+    "MAX_SEED",
+]
+
+MAX_SEED = 2**63 - 1  # jax.random.key takes a signed 64-bit seed
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` where there is a default worth showing (not None or False)
+    and the help does not already give it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse that reports errors on one line (no usage dump) and exits 2."""
+    """argparse that reports errors on one line (no usage dump), exits 2, and shows
+    defaults in ``--help``."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def file_error(exc: OSError) -> str:
+    """One line for a file-system error: which file, what went wrong, what to do."""
+    name = exc.filename if exc.filename is not None else ""
+    what = exc.strerror or str(exc).splitlines()[0]
+    return f"{str(name)!r}: {what} (check the path, its folder and its permissions)"
 
 
 def number(text: str) -> float:
@@ -33,6 +67,17 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def seed(text: str) -> int:
+    """A PRNG seed: an integer in 0 ... 2^63 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{value}: a seed must be in 0 ... 2^63 - 1")
     return value
 
 

@@ -7,7 +7,8 @@ import math
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import add_set_option, number, positive_int
+from ipcjax.cli._common import add_set_option, number, positive_int, seed
+from ipcjax.errors import BadInput
 
 __all__ = ["add_parser", "SHORTCUTS"]
 
@@ -50,7 +51,9 @@ def add_parser(sub) -> None:
         help="run one closed-loop rollout and print its metrics",
         description="Run one closed-loop rollout and print its SPEC §8 metrics.",
     )
-    p.add_argument("--controller", choices=registered(), default="elm-hnftsm")
+    p.add_argument(
+        "--controller", choices=registered(), default="elm-hnftsm", help="controller (SPEC §6)"
+    )
     p.add_argument(
         "--scenario",
         choices=tuple(SCENARIOS),
@@ -93,10 +96,17 @@ def add_parser(sub) -> None:
         metavar="FILE.json",
         help="gains file (as `ipcjax tune` writes it) for this controller; --set wins over it",
     )
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed (draws the ELM features)")
+    p.add_argument(
+        "--seed", type=seed, default=0, help="PRNG seed, 0 ... 2^63 - 1 (draws the ELM features)"
+    )
     p.add_argument("--dt", type=number, default=1e-3, help="sample time, s")
     p.add_argument("--T", type=number, default=10.0, help="horizon, s")
-    p.add_argument("--integrator", choices=INTEGRATORS, default="rk4")
+    p.add_argument(
+        "--integrator",
+        choices=INTEGRATORS,
+        default="rk4",
+        help="plant integrator over each sample (SPEC §2; euler for comparison only)",
+    )
     p.add_argument(
         "--substeps", type=positive_int, default=1, help="integration steps per control sample"
     )
@@ -126,7 +136,7 @@ def _spec(args):
             continue
         if option not in takes:
             flags = ", ".join(OPTION_FLAGS[o] for o in takes) or "none"
-            raise ValueError(
+            raise BadInput(
                 f"{flag} {value}: controller {args.controller} does not take it "
                 f"(its options: {flags})"
             )
@@ -139,6 +149,7 @@ def run(args) -> int:
     from ipcjax.api import build, evaluate
     from ipcjax.gainsfile import read_gains
     from ipcjax.sim import metrics
+    from ipcjax.sim.params import check_initial_state
 
     spec = _spec(args)
     values, labels = {}, {}
@@ -152,11 +163,11 @@ def run(args) -> int:
         values[name], labels[name] = value, f"--set {name}"
     for flag, value in (("--dt", args.dt), ("--T", args.T)):
         if not value > 0 or math.isinf(value):
-            raise ValueError(f"{flag} = {value:g}: must be > 0 s and finite")
+            raise BadInput(f"{flag} = {value:g}: must be > 0 s and finite")
     if args.plot:
         folder = Path(args.plot).parent
         if not folder.is_dir():
-            raise ValueError(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
+            raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
     config, params = build(
         spec,
         args.scenario,
@@ -170,6 +181,7 @@ def run(args) -> int:
         record=args.plot is not None,
     )
     params = space.update(params, values, labels)
+    check_initial_state(params, labels)
     import jax
 
     result = evaluate(config, params, jax.random.key(args.seed))

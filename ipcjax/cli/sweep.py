@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
+import shlex
+import sys
 from pathlib import Path
 
 from ipcjax.cli._common import positive_int
 
-__all__ = ["add_parsers"]
+__all__ = ["add_parsers", "check_output_folder", "CONFIRM_ROLLOUTS"]
+
+# Designs larger than this need --yes: a typo in n_points should not start a day's run.
+CONFIRM_ROLLOUTS = 10**6
+# Rough closed-loop steps/s per CPU device for the estimate printed before a sweep starts
+# (ELM-HNFTSM, the slowest structure; benchmarks/RESULTS.md has the measured table).
+_STEPS_PER_S = {"cpu": 2.2e6}
 
 
 def add_parsers(sub) -> None:
@@ -14,11 +23,20 @@ def add_parsers(sub) -> None:
         "sweep",
         help="run a Monte Carlo sweep described by a TOML file",
         description="Run a Monte Carlo sweep described by a TOML design (see examples/). "
-        "Axes may name any parameter: mass_scale, shock_amplitude, gains.eta, plant.L ...",
+        "Axes may name any parameter: mass_scale, shock_amplitude, gains.eta, plant.L ... "
+        "Everything is checked before anything is written; Ctrl-C stops after the chunk in "
+        "flight and prints the --resume command.",
     )
     p.add_argument("config", help="design file (TOML), see examples/")
     p.add_argument("--out", default=None, help="output folder (default results/<config name>)")
-    p.add_argument("--resume", action="store_true", help="keep finished chunks in --out")
+    p.add_argument(
+        "--resume", action="store_true", help="continue the sweep in --out: keep finished chunks"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a sweep already in --out (its tables, chunks and figures are removed)",
+    )
     p.add_argument(
         "--chunk-size",
         type=positive_int,
@@ -33,6 +51,11 @@ def add_parsers(sub) -> None:
     )
     p.add_argument("--csv", action="store_true", help="also write rollouts.csv")
     p.add_argument(
+        "--yes",
+        action="store_true",
+        help=f"start a design of more than {CONFIRM_ROLLOUTS:,} rollouts without asking",
+    )
+    p.add_argument(
         "--distributed",
         action="store_true",
         help="one of several processes (jax.distributed.initialize: SLURM, cloud TPU and the "
@@ -42,7 +65,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--coordinator", metavar="HOST:PORT", help="with --distributed: process 0")
     p.add_argument("--num-processes", type=positive_int, help="with --distributed: how many")
     p.add_argument("--process-id", type=int, help="with --distributed: this one, 0 ... N-1")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no estimate")
     p.set_defaults(func=run_sweep)
     s = sub.add_parser(
         "summarize",
@@ -50,7 +73,7 @@ def add_parsers(sub) -> None:
         description="Rebuild summary.csv/.md, worst.csv, margins.csv and figures/ of a "
         "finished sweep from its rollouts.parquet alone.",
     )
-    s.add_argument("dir", help="the sweep's output folder (holds rollouts.parquet)")
+    s.add_argument("dir", help="the --out folder of `ipcjax sweep` (holds rollouts.parquet)")
     s.set_defaults(func=run_summarize)
 
 
@@ -59,20 +82,20 @@ def _initialize(args) -> None:
     so that the processes can meet at a barrier)."""
     import jax
 
+    from ipcjax.errors import BadInput
+
     given = [args.coordinator, args.num_processes, args.process_id]
     if any(v is not None for v in given) and not args.distributed:
-        raise ValueError("--coordinator, --num-processes and --process-id need --distributed")
+        raise BadInput("--coordinator, --num-processes and --process-id need --distributed")
     if not args.distributed:
         return
     if any(v is not None for v in given) and not all(v is not None for v in given):
-        raise ValueError(
+        raise BadInput(
             "--distributed: give all of --coordinator, --num-processes, --process-id, or none "
             "(to detect them from SLURM or the environment)"
         )
     if args.process_id is not None and not 0 <= args.process_id < args.num_processes:
-        raise ValueError(
-            f"--process-id {args.process_id}: must be in 0 ... {args.num_processes - 1}"
-        )
+        raise BadInput(f"--process-id {args.process_id}: must be in 0 ... {args.num_processes - 1}")
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     kw = {}
     if args.coordinator:
@@ -84,41 +107,101 @@ def _initialize(args) -> None:
     try:
         jax.distributed.initialize(**kw)
     except (RuntimeError, ValueError) as exc:
-        raise ValueError(f"--distributed: could not start: {str(exc).splitlines()[0]}") from None
+        raise BadInput(f"--distributed: could not start: {str(exc).splitlines()[0]}") from None
+
+
+def check_output_folder(path: Path, flag: str) -> None:
+    """Refuse, before any work, an output path that cannot be written: a file where a
+    folder should be, or a read-only folder."""
+    from ipcjax.errors import BadInput
+
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise BadInput(f"{flag} {path}: {str(existing)!r} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise BadInput(f"{flag} {path}: {str(existing)!r} is not writable (read-only?)")
+
+
+def _estimate(n_rollouts: int, n_steps: int, devices) -> str:
+    rate = _STEPS_PER_S.get(devices[0].platform)
+    steps = n_rollouts * n_steps
+    head = f"{n_rollouts:,} rollouts x {n_steps:,} samples = {steps:.3g} closed-loop steps"
+    if rate is None:
+        return head
+    s = steps / (rate * len(devices))
+    if s < 120:
+        when = "under 1 s" if s < 1 else f"{s:.0f} s"
+    else:
+        when = f"{s / 60:.0f} min" if s < 7200 else f"{s / 3600:.1f} h"
+    return f"{head}; about {when} on {len(devices)} {devices[0].platform} device(s)"
+
+
+def _resume_command(args, out: Path) -> str:
+    words = ["ipcjax", "sweep", args.config, "--out", str(out), "--resume"]
+    words += ["--chunk-size", str(args.chunk_size)]
+    if args.devices:
+        words += ["--devices", str(args.devices)]
+    return shlex.join(words)
 
 
 def run_sweep(args) -> int:
     import jax
 
+    from ipcjax.errors import BadInput
     from ipcjax.report import write_report
-    from ipcjax.sweep.design import load_design
-    from ipcjax.sweep.engine import read_rollouts, run_sweep
+    from ipcjax.sim.params import n_steps_for
+    from ipcjax.sweep.design import load_design, sobol_warning
+    from ipcjax.sweep.engine import _devices, check_design, run_sweep
+    from ipcjax.sweep.interrupt import Interrupted
+    from ipcjax.sweep.store import prepare_folder
 
-    design = load_design(args.config)  # checked before anything is written
-    _initialize(args)
+    design = load_design(args.config)
     out = Path(args.out or Path("results") / Path(args.config).stem)
-    run_sweep(
-        design,
-        out,
-        chunk_size=args.chunk_size,
-        devices=args.devices,
-        resume=args.resume,
-        quiet=args.quiet,
-        csv=args.csv,
-    )
+    check_output_folder(out, "--out")
+    if args.resume and args.overwrite:
+        raise BadInput("--resume and --overwrite: choose one")
+    if out.exists() and not args.resume and not args.overwrite:
+        prepare_folder(out, resume=False, overwrite=False)  # refuses a folder with a sweep
+    _initialize(args)
+    n = check_design(design)  # every row, before anything is written
+    devs = _devices(args.devices)
+    if n > CONFIRM_ROLLOUTS and not args.yes:
+        raise BadInput(
+            f"{_estimate(n, n_steps_for(design.T, design.dt), devs)}: more than "
+            f"{CONFIRM_ROLLOUTS:,} rollouts; add --yes to start"
+        )
+    if not args.quiet and jax.process_index() == 0:
+        print(f"sweep: {_estimate(n, n_steps_for(design.T, design.dt), devs)}", file=sys.stderr)
+    warning = sobol_warning(design)
+    if warning:
+        print(f"ipcjax: warning: {warning}", file=sys.stderr)
+    try:
+        run_sweep(
+            design,
+            out,
+            chunk_size=args.chunk_size,
+            devices=args.devices,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            quiet=args.quiet,
+            csv=args.csv,
+            load=False,
+        )
+    except Interrupted as exc:
+        exc.resume_hint = _resume_command(args, out)
+        raise
     if jax.process_index() > 0:
         print(f"process {jax.process_index()}: chunks written to {out}/chunks; process 0 writes")
         return 0
-    df, meta = read_rollouts(out)
-    print(write_report(df, meta, out))
+    print(write_report(out))
     print(f"wrote {out}")
     return 0
 
 
 def run_summarize(args) -> int:
     from ipcjax.report import write_report
-    from ipcjax.sweep.engine import read_rollouts
 
-    df, meta = read_rollouts(args.dir)
-    print(write_report(df, meta, args.dir))
+    print(write_report(args.dir))
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ipcjax.cli._common import number, positive_int
+from ipcjax.errors import BadInput
 
 __all__ = ["add_parser"]
 
@@ -86,7 +87,7 @@ def run(args) -> int:
     cfg = dataclasses.replace(cfg, **changes)
     out = Path(args.out or Path("results") / "tuning" / cfg.controller)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a folder")
+        raise BadInput(f"--out {out}: exists and is not a folder")
 
     def log(line: str) -> None:
         if not (args.quiet and line.startswith("  ")):

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ipcjax.cli._common import number, positive_int
+from ipcjax.errors import BadInput
 
 __all__ = ["add_parsers"]
 
@@ -26,7 +27,7 @@ def _common(p):
     from ipcjax.control.registry import registered
     from ipcjax.model.scenarios import SCENARIOS
 
-    p.add_argument("--controller", choices=registered(), required=True)
+    p.add_argument("--controller", choices=registered(), required=True, help="controller to test")
     p.add_argument(
         "--scenario",
         choices=tuple(SCENARIOS),
@@ -95,7 +96,13 @@ def add_parsers(sub) -> None:
         help="its range (default for mass and length scales, shocks, theta0 ...)",
     )
     b.add_argument("--param2", default=None, help="a second parameter: trace a curve")
-    b.add_argument("--range2", type=_range, default=None, metavar="LOW:HIGH")
+    b.add_argument(
+        "--range2",
+        type=_range,
+        default=None,
+        metavar="LOW:HIGH",
+        help="with --param2: the second parameter's range to trace the boundary over",
+    )
     b.add_argument(
         "--direction",
         choices=("up", "down"),
@@ -120,7 +127,7 @@ def _base(args):
     from ipcjax.sweep.design import Axis, SweepDesign
 
     if not (args.T > 0 and math.isfinite(args.T)):
-        raise ValueError(f"--T = {args.T:g}: must be > 0 s and finite")
+        raise BadInput(f"--T = {args.T:g}: must be > 0 s and finite")
     return SweepDesign(
         axes=(Axis("theta0", values=(-0.05,)),),
         scenario=args.scenario,
@@ -166,27 +173,25 @@ def run_boundary(args) -> int:
         space.info(name, args.controller)
         if given is None:
             if name not in DEFAULT_RANGES:
-                raise ValueError(f"{flag}: {name} has no default range; give LOW:HIGH")
+                raise BadInput(f"{flag}: {name} has no default range; give LOW:HIGH")
             lo, hi, log = DEFAULT_RANGES[name]
         else:
             lo, hi = given
             log = name.endswith("scale") and lo > 0
         if not hi > lo:
-            raise ValueError(f"{flag} {lo:g}:{hi:g}: inverted or empty: HIGH must be > LOW")
+            raise BadInput(f"{flag} {lo:g}:{hi:g}: inverted or empty: HIGH must be > LOW")
         decl = space.info(name, args.controller)
         for v in (lo, hi):
             if not (decl.range.contains(v) or v == decl.range.low):
-                raise ValueError(
-                    f"{flag} {lo:g}:{hi:g}: {v:g} outside {name}'s range {decl.allowed}"
-                )
+                raise BadInput(f"{flag} {lo:g}:{hi:g}: {v:g} outside {name}'s range {decl.allowed}")
         return Input(name, lo, hi, log)
 
     if not 0 < args.tolerance < 1:
-        raise ValueError(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")
+        raise BadInput(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")
     x = dim(args.param, args.range, "--range")
     y = dim(args.param2, args.range2, "--range2") if args.param2 else None
     if y is not None and y.name == x.name:
-        raise ValueError(f"--param2 {y.name}: must differ from --param")
+        raise BadInput(f"--param2 {y.name}: must differ from --param")
     out = args.out or str(Path("results") / "boundary" / args.controller)
     result = run_boundary(
         args.controller,

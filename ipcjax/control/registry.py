@@ -29,6 +29,7 @@ from ipcjax.control.gains import (
 )
 from ipcjax.control.lqr import lqr
 from ipcjax.control.smc import COMPOSITIONS, ELM_LAWS, SWITCHINGS, hierarchical_smc
+from ipcjax.errors import BadInput
 
 __all__ = [
     "Option",
@@ -59,9 +60,9 @@ class Option:
     def validate(self, name: str, value) -> None:
         if self.choices is not None and value not in self.choices:
             shown = ", ".join(str(c) for c in self.choices)
-            raise ValueError(f"{name} = {value!r}: must be one of {shown}")
+            raise BadInput(f"{name} = {value!r}: must be one of {shown}")
         if self.check is not None and not self.check(value):
-            raise ValueError(f"{name} = {value!r}: must be {self.allowed}")
+            raise BadInput(f"{name} = {value!r}: must be {self.allowed}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,7 +102,7 @@ def register(
         description: one line for ``ipcjax params`` and ``--help``.
     """
     if name in _REGISTRY:
-        raise ValueError(f"controller {name!r} is already registered")
+        raise BadInput(f"controller {name!r} is already registered")
     e = Entry(name, factory, gains, dict(options or {}), uses_key, description)
     _REGISTRY[name] = e
     return e
@@ -139,7 +140,12 @@ def _present(value) -> bool:
 def spec_label(name: str, options: dict) -> str:
     """Legend text for a controller and its options (missing options skipped); works for
     names no longer registered, as a saved table may hold them."""
-    given = {k: v for k, v in options.items() if _present(v)}
+    # a table column mixing missing and integer values (n_hidden) holds them as floats
+    given = {
+        k: int(v) if isinstance(v, float) and v.is_integer() else v
+        for k, v in options.items()
+        if _present(v)
+    }
     try:
         return ControllerSpec(name, **given).label
     except ValueError:
@@ -149,7 +155,7 @@ def spec_label(name: str, options: dict) -> str:
 
 def entry(name: str) -> Entry:
     if name not in _REGISTRY:
-        raise ValueError(f"controller = {name!r}: must be one of {', '.join(_REGISTRY)}")
+        raise BadInput(f"controller = {name!r}: must be one of {', '.join(_REGISTRY)}")
     return _REGISTRY[name]
 
 
@@ -168,7 +174,7 @@ class ControllerSpec:
         for key in options:
             if key not in e.options:
                 takes = ", ".join(e.options) or "none"
-                raise ValueError(f"controller {name} has no option {key!r} (its options: {takes})")
+                raise BadInput(f"controller {name} has no option {key!r} (its options: {takes})")
         filled = {}
         for key, opt in e.options.items():
             value = options.get(key, opt.default)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import matplotlib.ticker as mticker
 import numpy as np
 import pandas as pd
 
@@ -20,7 +21,7 @@ __all__ = ["write_figures"]
 def _groups(df):
     """``(label, rows)`` per controller structure, in table order."""
     keys = structure_keys(df)
-    for values, g in df.groupby(keys, sort=False, dropna=False):
+    for values, g in df.groupby(keys, sort=False, dropna=False, observed=True):
         values = values if isinstance(values, tuple) else (values,)
         yield spec_label(values[0], dict(zip(keys[1:], values[1:], strict=True))), g
 
@@ -47,18 +48,23 @@ _STYLES = ("-", "--", "-.", ":")
 MAX_LEVELS = 20  # more distinct values than this (random designs): bin them
 
 
-def _levels(values: pd.Series, name: str, bins: int = 12) -> pd.Series:
-    """The axis values, or bin centres when there are too many distinct ones to read."""
-    if values.nunique() <= MAX_LEVELS:
-        return values
-    lo, hi = values.min(), values.max()
+def _bins(values: pd.Series, name: str, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(bin index of each value, bin centres)``: log-spaced bins for scales."""
+    lo, hi = float(values.min()), float(values.max())
     if is_scale(name) and lo > 0:
         edges = np.geomspace(lo, hi, bins + 1)
         centres = np.sqrt(edges[:-1] * edges[1:])
     else:
         edges = np.linspace(lo, hi, bins + 1)
         centres = 0.5 * (edges[:-1] + edges[1:])
-    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1)
+    return np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1), centres
+
+
+def _levels(values: pd.Series, name: str, bins: int = 12) -> pd.Series:
+    """The axis values, or bin centres when there are too many distinct ones to read."""
+    if values.nunique() <= MAX_LEVELS:
+        return values
+    idx, centres = _bins(values, name, bins)
     return pd.Series(centres[idx], index=values.index)
 
 
@@ -83,6 +89,7 @@ def _failure_vs_axis(df, axis, out, written):
             )
             fails = rate > 0
             ax.plot(x[fails], rate[fails], "x", color=line.get_color(), ms=9, mew=2)
+            handles.append(line)
         else:
             ci = np.array(
                 [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
@@ -119,115 +126,173 @@ def _failure_vs_axis(df, axis, out, written):
     _save(fig, out, f"failure_rate_vs_{axis}", written)
 
 
+MAX_CELLS = 20  # heatmap cells per side: a random design is binned onto at most this
+
+
+def _cells(values: pd.Series, name: str) -> tuple[pd.Series, np.ndarray]:
+    """Cell index of each value and the cells' labels: the distinct values of a grid axis,
+    or bins (log-spaced for scales) of a random design's axis: about four points per cell
+    on average, at most ``MAX_CELLS`` per side."""
+    distinct = np.sort(values.unique())
+    if len(distinct) <= MAX_CELLS:
+        return pd.Series(np.searchsorted(distinct, values), index=values.index), distinct
+    idx, centres = _bins(
+        values, name, int(np.clip(round(np.sqrt(len(distinct) / 4)), 4, MAX_CELLS))
+    )
+    return pd.Series(idx, index=values.index), centres
+
+
+def _cell_ticks(set_ticks, labels, binned: bool, **kw):
+    """At most about 10 labelled ticks per side, at the cell centres."""
+    step = max(1, int(np.ceil(len(labels) / 10)))
+    pos = np.arange(len(labels))[::step]
+    text = [("≈" if binned else "") + f"{labels[i]:.3g}" for i in pos]
+    set_ticks(pos + 0.5, text, fontsize=7, **kw)
+
+
 def _heatmaps(df, ax_x, ax_y, out, written):
+    cx, lx = _cells(df[ax_x], ax_x)
+    cy, ly = _cells(df[ax_y], ax_y)
+    binned = len(lx) < df[ax_x].nunique() or len(ly) < df[ax_y].nunique()
     for key, g in _groups(df):
-        fail = g.pivot_table(index=ax_y, columns=ax_x, values="failed", aggfunc="mean")
+        cells = pd.DataFrame({"x": cx.loc[g.index], "y": cy.loc[g.index]})
+        full = pd.MultiIndex.from_product([range(len(ly)), range(len(lx))], names=["y", "x"])
+        fail = g.failed.groupby([cells.y, cells.x]).mean().reindex(full).unstack("x")
+        ok = ~g.failed.to_numpy(bool)
         rms = (
-            g[~g.failed]
-            .pivot_table(index=ax_y, columns=ax_x, values="rms_theta", aggfunc="median")
-            .reindex_like(fail)
+            g.rms_theta[ok].groupby([cells.y[ok], cells.x[ok]]).median().reindex(full).unstack("x")
         )
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-        for a, data, title, cmap in (
-            (axes[0], fail, "failure rate", "Reds"),
-            (axes[1], rms, "median angle RMS (rad), survivors", "viridis"),
+        fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.6))
+        for a, data, title, cmap, limits in (
+            (axes[0], fail, "failure rate", "Reds", (0.0, 1.0)),
+            (axes[1], rms, "median angle RMS (rad), rollouts that did not fail", "viridis", None),
         ):
+            cm = plt.get_cmap(cmap).with_extremes(bad="none")  # empty: hatched background
+            a.set_facecolor("0.85")
+            a.add_patch(
+                plt.Rectangle(
+                    (0, 0), len(lx), len(ly), fill=False, hatch="//", ec="0.6", lw=0, zorder=0
+                )
+            )
+            vmin, vmax = limits or (np.nanmin(data.to_numpy()), np.nanmax(data.to_numpy()))
             im = a.pcolormesh(
-                np.arange(data.shape[1] + 1),
-                np.arange(data.shape[0] + 1),
-                data.to_numpy(float),
-                cmap=cmap,
+                np.arange(len(lx) + 1),
+                np.arange(len(ly) + 1),
+                np.ma.masked_invalid(data.to_numpy(float)),
+                cmap=cm,
+                vmin=vmin,
+                vmax=vmax,
                 shading="flat",
+                zorder=1,
             )
-            a.set_xticks(
-                np.arange(data.shape[1]) + 0.5,
-                [f"{v:.3g}" for v in data.columns],
-                rotation=60,
-                fontsize=7,
-            )
-            a.set_yticks(
-                np.arange(data.shape[0]) + 0.5, [f"{v:.3g}" for v in data.index], fontsize=7
-            )
-            a.set_xlabel(_axis_label(df, ax_x))
-            a.set_ylabel(_axis_label(df, ax_y))
+            _cell_ticks(a.set_xticks, lx, binned, rotation=60)
+            _cell_ticks(a.set_yticks, ly, binned)
+            a.set_xlabel(_axis_label(df, ax_x) + (" (binned)" if binned else ""))
+            a.set_ylabel(_axis_label(df, ax_y) + (" (binned)" if binned else ""))
             a.set_title(title, fontsize=9)
             fig.colorbar(im, ax=a)
         fig.suptitle(
-            f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed (blank: every rollout failed)",
-            fontsize=10,
+            f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed. Grey hatched: no "
+            "rollout in the cell (right: or every rollout there failed)",
+            fontsize=9,
         )
         _save(fig, out, f"heatmap_{ax_x}_{ax_y}_{_stem(key)}", written)
 
 
+N_QUANTILES = 512  # an ECDF is drawn from this many exact quantiles, whatever the size
+
+
 def _ecdf(df, out, written):
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     for key, g in _groups(df):
-        v = np.sort(g[~g.failed].rms_theta.to_numpy(float))
+        v = g.rms_theta.to_numpy(float)[~g.failed.to_numpy(bool)]
         if v.size:
-            # the curve tops out at the survivors' share: failures are not averaged in
+            # exact quantiles on a fixed grid of levels, scaled by the survivors' share: the
+            # curve tops out below 1 when rollouts failed (failures are not averaged in)
+            # (with as many levels as values this is the sample ECDF itself)
+            levels = np.arange(1, min(N_QUANTILES, v.size) + 1) / min(N_QUANTILES, v.size)
             ax.step(
-                v,
-                np.arange(1, v.size + 1) / len(g),
+                np.quantile(v, levels, method="inverted_cdf"),
+                levels * v.size / len(g),
                 where="post",
                 label=f"{key} ({int(g.failed.sum())}/{len(g)} failed)",
             )
     ax.set_xscale("log")
     ax.set_xlabel("angle RMS (rad)")
-    ax.set_ylabel("fraction of all rollouts (failures never reach 1)")
-    ax.set_title("ECDF of angle RMS over the rollouts that did not fail", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.set_ylabel("fraction of all rollouts")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(
+        "ECDF of angle RMS over the rollouts that did not fail (top < 1: the rest failed)",
+        fontsize=10,
+    )
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3)
     _save(fig, out, "ecdf_rms_theta", written)
 
 
 def _survival(df, T, out, written):
     t = np.linspace(0, T, 400)
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     for key, g in _groups(df):
-        st = np.where(g.failed, np.nan, g.settling_time_theta.to_numpy(float))
+        # the table's convention: over the rollouts that did not fail
+        st = g.settling_time_theta.to_numpy(float)[~g.failed.to_numpy(bool)]
+        if not st.size:
+            continue
         ax.step(
             t,
             survival_curve(st, t),
             where="post",
-            label=f"{key} ({int(g.failed.sum())} failed, counted as never settled)",
+            label=f"{key} ({st.size} did not fail, {int(np.isnan(st).sum())} not settled by T)",
         )
     ax.set_xlabel("time t (s)")
-    ax.set_ylabel("fraction not yet settled (|theta| > band)")
+    ax.set_ylabel("fraction not yet settled")
+    ax.set_ylim(-0.02, 1.02)
     ax.set_title(
-        f"Settling-time survival, {len(df)} rollouts; unsettled at T = {T:g} s are censored",
+        "Settling of the angle (settled: |theta| stays inside 0.005 rad from then on)\n"
+        f"rollouts that did not fail; unsettled at T = {T:g} s are censored (Kaplan-Meier)",
         fontsize=9,
     )
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3)
     _save(fig, out, "settling_survival_theta", written)
 
 
 def _seed_spread(df, axis, out, written):
-    elm = df[df.groupby(structure_keys(df), dropna=False).seed.transform("nunique") > 1]
+    elm = df[
+        df.groupby(structure_keys(df), dropna=False, observed=True).seed.transform("nunique") > 1
+    ]
     if elm.empty:
         return
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    level = _levels(elm[axis], axis)
     for key, g in _groups(elm):
         ok = g[~g.failed]
-        per = ok.groupby(axis).rms_theta
+        per = ok.rms_theta.groupby(level.loc[ok.index])
         x = per.median().index
         (line,) = ax.plot(
             x,
             per.median(),
             marker="o",
             ms=3,
-            label=f"{key}: median, 5-95 % over {g.seed.nunique()} seeds",
+            label=f"{key}: median and 5-95 % over {g.seed.nunique()} seeds",
         )
         ax.fill_between(
-            x, per.quantile(0.05), per.quantile(0.95), color=line.get_color(), alpha=0.2
+            x,
+            per.quantile(0.05),
+            per.quantile(0.95),
+            color=line.get_color(),
+            alpha=0.3,
+            edgecolor=line.get_color(),
+            linewidth=0.8,
         )
-    if axis.endswith("mass_scale"):
-        ax.set_xscale("log")
-    ax.set_yscale("log")
+    if is_scale(axis):
+        scale_axis(ax, float(elm[axis].min()), float(elm[axis].max()))
+    ax.yaxis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:.4g}"))
+    ax.yaxis.set_minor_formatter(mticker.NullFormatter())
     ax.set_xlabel(_axis_label(df, axis))
     ax.set_ylabel("angle RMS (rad), rollouts that did not fail")
     ax.set_title("Spread over ELM seeds", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3)
     _save(fig, out, f"elm_seed_spread_{axis}", written)
 

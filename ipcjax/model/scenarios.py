@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from ipcjax._pytree import nonnegative, param, positive, pytree_dataclass
+from ipcjax.errors import BadInput
 
 __all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "initial_state"]
 
@@ -64,7 +65,7 @@ SCENARIOS: dict[str, Scenario] = {
 def scenario(name: str, **overrides) -> Scenario:
     """A named preset (SPEC §7) with fields replaced: ``scenario("shock", shock_amplitude=12)``."""
     if name not in SCENARIOS:
-        raise ValueError(f"scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
+        raise BadInput(f"scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
     return dataclasses.replace(SCENARIOS[name], **overrides)
 
 

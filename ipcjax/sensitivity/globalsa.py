@@ -39,6 +39,7 @@ from scipy.stats import qmc, sobol_indices
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_function
 from ipcjax.sim.params import SimConfig, n_steps_for
@@ -65,7 +66,7 @@ def saltelli_sample(inputs: Sequence[Input], n: int, seed: int = 0):
     """``(A, B, AB)`` in the uniform coordinates ``z``: shapes ``(d, n)``, ``(d, n)``,
     ``(d, d, n)`` (``AB[i]`` is ``A`` with row ``i`` from ``B``)."""
     if n < 2 or n & (n - 1):
-        raise ValueError(f"n = {n}: must be a power of 2 (>= 2), as Sobol' balance needs")
+        raise BadInput(f"n = {n}: must be a power of 2 (>= 2), as Sobol' balance needs")
     d = len(inputs)
     u = qmc.Sobol(d=2 * d, scramble=True, seed=seed).random(n).T
     lo = np.array([i.z_range[0] for i in inputs])[:, None]
@@ -115,7 +116,7 @@ def sobol_analysis(
     points = _points(inputs, A, B, AB)
     out = model(points)
     if len(out) != len(points):
-        raise ValueError(f"model returned {len(out)} rows for {len(points)} points")
+        raise BadInput(f"model returned {len(out)} rows for {len(points)} points")
     failed = out["failed"].to_numpy(bool) if "failed" in out else np.zeros(len(out), bool)
     block = np.repeat(["A", "B", *[f"AB{i}" for i in range(d)]], n)
     evaluations = pd.concat([points, out.drop(columns=list(points), errors="ignore")], axis=1)

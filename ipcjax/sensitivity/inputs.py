@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from ipcjax.errors import BadInput
+
 __all__ = ["Input"]
 
 
@@ -26,12 +28,12 @@ class Input:
 
     def __post_init__(self):
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.high > self.low):
-            raise ValueError(
+            raise BadInput(
                 f"input {self.name}: range [{self.low:g}, {self.high:g}] must be finite with "
                 "high > low"
             )
         if self.log and self.low <= 0:
-            raise ValueError(f"input {self.name}: log = true needs low > 0, got {self.low:g}")
+            raise BadInput(f"input {self.name}: log = true needs low > 0, got {self.low:g}")
 
     @property
     def z_range(self) -> tuple[float, float]:

@@ -2,7 +2,9 @@
 
 Per sample ``k`` (time ``t_k = k dt``):
 
-1. fold the state ``x_k`` into the metrics;
+1. fold the state ``x_k`` into the metrics (``x_0`` always, even when it is already
+   outside the limits: Python entry points refuse such a start as bad input, a traced one
+   still reports the state it had);
 2. the controller's ``step`` gives ``u_k`` from ``x_k`` (held over the sample) and its
    next state; ``d_k = d(t_k)``;
 3. integrate the plant over ``[t_k, t_k + dt]`` (:func:`ipcjax.model.integrate`);
@@ -63,6 +65,7 @@ class _Carry(NamedTuple):
     failed: jax.Array  # shape=(), bool
     failure_time: jax.Array  # shape=(), s
     failure_reason: jax.Array  # shape=(), int32
+    k: jax.Array  # shape=(), int: the sample index (in the carry, so no array grows with n)
 
 
 def true_plant(params: SimParams):
@@ -108,6 +111,7 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
         failed=failed0,
         failure_time=jnp.zeros((), dtype),
         failure_reason=reason0,
+        k=jnp.zeros((), jnp.int_),
     )
     bands, sur, theta_fail = params.settling, params.surrogate, params.limits.theta_fail
 
@@ -125,11 +129,13 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
             theta_fail,
         )
 
-    def step(carry: _Carry, k):
+    def step(carry: _Carry, _):
+        k = carry.k
         t = k.astype(dtype) * dt
         alive = ~carry.failed
         x = carry.state
-        acc = fold_state(carry.acc, alive, t, x)
+        # x_0 always counts: a rollout that fails at t = 0 reports the state it had
+        acc = fold_state(carry.acc, alive | (k == 0), t, x)
         u, ctrl, info = controller.step(gains, model, carry.controller, x, t)
         u = jnp.where(alive, u, 0.0)
         d = disturbance(sc, t)
@@ -158,13 +164,13 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
             failed=keep,
             failure_time=jnp.where(fails_now, t + dt, carry.failure_time),
             failure_reason=jnp.where(fails_now, reason, carry.failure_reason),
+            k=k + 1,
         )
         record = Trajectory(t, x, u, d, info) if config.record else None
         return new, record
 
-    steps = jnp.arange(config.n_steps)
     body = jax.checkpoint(step) if config.checkpoint else step
-    carry, trajectory = jax.lax.scan(body, carry, steps)
+    carry, trajectory = jax.lax.scan(body, carry, None, length=config.n_steps)
     t_end = jnp.asarray(config.n_steps, dtype) * dt
     acc = fold_state(carry.acc, ~carry.failed, t_end, carry.state)
     m = metrics_lib.finalize(

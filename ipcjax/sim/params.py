@@ -13,16 +13,36 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Literal
 
+import jax
+import numpy as np
+
 from ipcjax._pytree import check, interval, param, positive, pytree_dataclass
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.integrate import INTEGRATORS, Integrator
 from ipcjax.model.plant import DisturbanceChannel, PlantParams
 from ipcjax.model.scenarios import Scenario
 
-__all__ = ["SimConfig", "SimParams", "Settling", "Surrogates", "n_steps_for", "DTYPES", "CHANNELS"]
+__all__ = [
+    "SimConfig",
+    "SimParams",
+    "Settling",
+    "Surrogates",
+    "n_steps_for",
+    "check_initial_state",
+    "DTYPES",
+    "CHANNELS",
+    "MAX_STEPS",
+    "MAX_RECORDED_STEPS",
+]
 
 DTYPES = ("float64", "float32")
+# Samples per rollout: 10^9 is 11.6 days of simulated time at dt = 1 ms and about three
+# minutes of one core's time per rollout; beyond it a horizon is a typo, not an experiment.
+MAX_STEPS = 10**9
+# A recorded trajectory keeps about 80 bytes per sample: 10^7 samples is 0.8 GB.
+MAX_RECORDED_STEPS = 10**7
 CHANNELS = ("force", "cart")
 
 
@@ -56,22 +76,27 @@ class SimConfig:
 
     def __post_init__(self):
         if not isinstance(self.controller, ControllerSpec):
-            raise ValueError(f"controller = {self.controller!r}: must be a ControllerSpec")
+            raise BadInput(f"controller = {self.controller!r}: must be a ControllerSpec")
         if not (isinstance(self.n_steps, int) and self.n_steps >= 1):
-            raise ValueError(f"n_steps = {self.n_steps!r}: must be an integer >= 1 (T >= dt)")
+            raise BadInput(f"n_steps = {self.n_steps!r}: must be an integer >= 1 (T >= dt)")
         if self.integrator not in INTEGRATORS:
-            raise ValueError(
+            raise BadInput(
                 f"integrator = {self.integrator!r}: must be one of {', '.join(INTEGRATORS)}"
             )
+        if self.record and self.n_steps > MAX_RECORDED_STEPS:
+            raise BadInput(
+                f"n_steps = {self.n_steps}: a recorded trajectory (a plot) keeps every sample, "
+                f"at most {MAX_RECORDED_STEPS:.0e}; shorten T or do not record"
+            )
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            raise ValueError(f"substeps = {self.substeps!r}: must be an integer >= 1")
+            raise BadInput(f"substeps = {self.substeps!r}: must be an integer >= 1")
         if self.disturbance_channel not in CHANNELS:
-            raise ValueError(
+            raise BadInput(
                 f"disturbance_channel = {self.disturbance_channel!r}: must be one of "
                 f"{', '.join(CHANNELS)}"
             )
         if self.dtype not in DTYPES:
-            raise ValueError(f"dtype = {self.dtype!r}: must be one of {', '.join(DTYPES)}")
+            raise BadInput(f"dtype = {self.dtype!r}: must be one of {', '.join(DTYPES)}")
 
 
 @pytree_dataclass
@@ -131,7 +156,38 @@ def n_steps_for(T: float, dt: float) -> int:
     """Number of samples for horizon ``T`` (s) at ``dt`` (s); ``T`` must be a multiple of ``dt``."""
     check("dt", dt, lambda v: v > 0, "> 0 s")
     check("T", T, lambda v: (v >= dt) & (v < float("inf")), f">= dt = {dt:g} s and finite")
+    if T / dt > MAX_STEPS:
+        raise BadInput(
+            f"T = {T:g} s: {T / dt:.3g} samples of dt = {dt:g} s; at most {MAX_STEPS:.0e} "
+            "per rollout"
+        )
     n = round(T / dt)
     if abs(n * dt - T) > 1e-9 * max(T, 1.0):
-        raise ValueError(f"T = {T:g}: must be a whole number of samples dt = {dt:g} s")
+        raise BadInput(f"T = {T:g}: must be a whole number of samples dt = {dt:g} s")
     return int(n)
+
+
+def check_initial_state(params: SimParams, labels: dict | None = None) -> None:
+    """Refuse a start outside the failure limits (SPEC §2): ``|theta0| <= theta_fail`` and
+    ``|x0| <= x_fail``, for every row of a batch. Such a rollout would "fail" at ``t = 0``
+    and say nothing about the controller. Traced values are not checked (they have no value
+    yet); ``labels`` maps a name to what the user typed (``--theta0``, ``axis theta0``).
+    """
+    labels = labels or {}
+    sc, lim = params.scenario, params.limits
+    leaves = (sc.theta0, sc.x0, lim.theta_fail, lim.x_fail)
+    if any(isinstance(v, jax.core.Tracer) for v in leaves):
+        return
+    for name, start, limit, limit_name, unit in (
+        ("theta0", sc.theta0, lim.theta_fail, "limits.theta_fail", "rad"),
+        ("x0", sc.x0, lim.x_fail, "limits.x_fail", "m"),
+    ):
+        start, limit = np.broadcast_arrays(np.asarray(start, float), np.asarray(limit, float))
+        bad = ~(np.abs(start) <= limit)  # nan and inf starts are bad too
+        if bad.any():
+            i = np.flatnonzero(bad.ravel())[0]
+            v, lim_v = start.ravel()[i], limit.ravel()[i]
+            raise BadInput(
+                f"{labels.get(name, name)} = {v:g}: the initial state must be inside the "
+                f"failure limits, |{name}| <= {limit_name} = {lim_v:g} {unit}"
+            )

@@ -28,6 +28,7 @@ from scipy.stats import qmc
 
 from ipcjax import space
 from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry, registered
+from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
 
@@ -66,39 +67,39 @@ class Axis:
         try:
             decl = space.info(self.name)
         except ValueError as exc:
-            raise ValueError(f"axis {self.name!r}: {str(exc).split(': ', 1)[1]}") from None
+            raise BadInput(f"axis {self.name!r}: {str(exc).split(': ', 1)[1]}") from None
         if self.values is not None:
             vals = np.asarray(self.values, float)
             if vals.size == 0:
-                raise ValueError(f"{where}: values = []: must not be empty")
+                raise BadInput(f"{where}: values = []: must not be empty")
             object.__setattr__(self, "values", tuple(float(v) for v in vals.ravel()))
             bad = [v for v in self.values if not decl.range.contains(v)]
             if bad:
-                raise ValueError(f"{where}: value {bad[0]:g}: must be {decl.allowed}")
+                raise BadInput(f"{where}: value {bad[0]:g}: must be {decl.allowed}")
             return
         if self.low is None or self.high is None:
-            raise ValueError(f"{where}: needs values = [...] or low and high")
+            raise BadInput(f"{where}: needs values = [...] or low and high")
         for end in ("low", "high"):
             v = float(getattr(self, end))
             if not decl.range.contains(v):
-                raise ValueError(f"{where}: {end} = {v:g}: must be {decl.allowed}")
+                raise BadInput(f"{where}: {end} = {v:g}: must be {decl.allowed}")
         if not self.high > self.low:
-            raise ValueError(
+            raise BadInput(
                 f"{where}: range [{self.low:g}, {self.high:g}] is empty "
                 "or reversed: high must be > low"
             )
         if self.log and self.low <= 0:
-            raise ValueError(f"{where}: log = true needs low > 0, got {self.low:g}")
+            raise BadInput(f"{where}: log = true needs low > 0, got {self.low:g}")
         if self.num is not None and not (
             isinstance(self.num, int) and not isinstance(self.num, bool) and self.num >= 1
         ):
-            raise ValueError(f"{where}: num = {self.num!r}: must be an integer >= 1")
+            raise BadInput(f"{where}: num = {self.num!r}: must be an integer >= 1")
 
     def grid(self) -> np.ndarray:
         if self.values is not None:
             return np.asarray(self.values)
         if self.num is None:
-            raise ValueError(f"axis {self.name}: a grid needs num (or values)")
+            raise BadInput(f"axis {self.name}: a grid needs num (or values)")
         spacing = np.geomspace if self.log else np.linspace
         return spacing(self.low, self.high, self.num)
 
@@ -160,70 +161,73 @@ class SweepDesign:
         gains = {}
         for c, vals in dict(self.gains).items():
             if c not in self.controllers:
-                raise ValueError(f"gains for {c}: {c} is not among the controllers")
+                raise BadInput(f"gains for {c}: {c} is not among the controllers")
             gains_from_values(c, vals, f"gains of {c}: ")
             gains[c] = {
                 k if k.startswith("gains.") else f"gains.{k}": float(v) for k, v in vals.items()
             }
         object.__setattr__(self, "gains", gains)
         if not self.axes:
-            raise ValueError("axes: at least one axis is needed")
+            raise BadInput("axes: at least one axis is needed")
         names = [a.name for a in self.axes]
         if len(set(names)) != len(names):
-            raise ValueError(f"axes = {names}: each axis may appear once")
+            raise BadInput(f"axes = {names}: each axis may appear once")
         both = set(names) & set(self.values)
         if both:
-            raise ValueError(f"{sorted(both)[0]} is both an axis and a fixed value: use one")
+            raise BadInput(f"{sorted(both)[0]} is both an axis and a fixed value: use one")
         sets = {n: set(space.info(n).sets or (n,)) for n in names + list(self.values)}
         for a, b in itertools.combinations(sets, 2):
             if sets[a] & sets[b]:
-                raise ValueError(f"{a} and {b} both set {sorted(sets[a] & sets[b])[0]}: use one")
+                raise BadInput(f"{a} and {b} both set {sorted(sets[a] & sets[b])[0]}: use one")
         if not self.controllers:
-            raise ValueError("controllers = []: must name at least one controller")
+            raise BadInput("controllers = []: must name at least one controller")
         for c in self.controllers:
             entry(c)  # raises for an unknown name
         for field, option in _OPTION_LISTS.items():
             vals = getattr(self, field)
             if not vals:
-                raise ValueError(f"{field} = []: must not be empty")
+                raise BadInput(f"{field} = []: must not be empty")
             owners = [entry(c).options[option] for c in registered() if option in entry(c).options]
             for v in vals:
                 if owners:
                     owners[0].validate(option, v)
         if self.kind not in KINDS:
-            raise ValueError(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
+            raise BadInput(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
         if self.kind == "zip":
             lengths = {a.name: len(a.values) for a in self.axes if a.values is not None}
             if len(lengths) != len(self.axes) or len(set(lengths.values())) != 1:
-                raise ValueError(
+                raise BadInput(
                     "design = 'zip': every axis needs values = [...] of one common length "
                     f"(got {lengths or 'ranges'})"
                 )
         elif self.kind != "grid":
             if not (isinstance(self.n_points, int) and self.n_points >= 1):
-                raise ValueError(
+                raise BadInput(
                     f"n_points = {self.n_points!r}: a {self.kind} design needs an integer >= 1"
                 )
             for a in self.axes:
                 if a.values is None and a.num is not None:
-                    raise ValueError(
+                    raise BadInput(
                         f"axis {a.name}: num applies to grids; a {self.kind} design uses n_points"
                     )
         else:
             for a in self.axes:
                 a.grid()  # raises if a range has no num
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
-            raise ValueError(f"seeds = {self.seeds!r}: must be an integer >= 1")
+            raise BadInput(f"seeds = {self.seeds!r}: must be an integer >= 1")
         if not (isinstance(self.first_seed, int) and 0 <= self.first_seed < 2**31 - self.seeds):
-            raise ValueError(f"first_seed = {self.first_seed!r}: must be an integer >= 0")
+            raise BadInput(
+                f"first_seed = {self.first_seed!r}: must be an integer in 0 ... "
+                f"{2**31 - 1 - self.seeds} (seeds first_seed ... first_seed + seeds - 1 < 2^31)"
+            )
         if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
+            raise BadInput(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
         if self.dtype not in ("float64", "float32"):
-            raise ValueError(f"dtype = {self.dtype!r}: must be one of float64, float32")
+            raise BadInput(f"dtype = {self.dtype!r}: must be one of float64, float32")
         if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt = {self.dt!r}: must be > 0 s")
+            raise BadInput(f"dt = {self.dt!r}: must be > 0 s")
         if not (math.isfinite(self.T) and self.T >= self.dt):
-            raise ValueError(f"T = {self.T!r}: must be >= dt = {self.dt:g} s")
+            raise BadInput(f"T = {self.T!r}: must be >= dt = {self.dt:g} s")
         for spec in self.structures():
             for n in names + list(self.values):
                 space.info(n, spec)  # raises if this controller has no such name
@@ -342,7 +346,7 @@ def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
         elif isinstance(value, dict) and value:
             out.update(_flatten(value, is_leaf, where, name + "."))
         else:
-            raise ValueError(f"{where} {name}: must be a table with low/high/num or values")
+            raise BadInput(f"{where} {name}: must be a table with low/high/num or values")
     return out
 
 
@@ -352,11 +356,11 @@ def _gains_files(raw, base: Path | None) -> dict:
     out = {}
     for f in files:
         if not isinstance(f, str):
-            raise ValueError(f"gains = {raw!r}: must be a gains file name or a list of them")
+            raise BadInput(f"gains = {raw!r}: must be a gains file name or a list of them")
         path = Path(f) if base is None or Path(f).is_absolute() else base / f
         controller, values = read_gains(path)
         if controller in out:
-            raise ValueError(f"gains = {raw!r}: two files for {controller}")
+            raise BadInput(f"gains = {raw!r}: two files for {controller}")
         out[controller] = values
     return out
 
@@ -366,48 +370,48 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
     ``base`` is the folder relative gains-file paths start from."""
     unknown = set(raw) - _TOP_KEYS
     if unknown:
-        raise ValueError(
+        raise BadInput(
             f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))}"
         )
     axes_raw = raw.get("axes")
     if not isinstance(axes_raw, dict) or not axes_raw:
-        raise ValueError("axes: the config needs at least one [axes.NAME] table")
+        raise BadInput("axes: the config needs at least one [axes.NAME] table")
     flat = _flatten(axes_raw, lambda v: isinstance(v, dict) and bool(set(v) & _AXIS_KEYS), "axis")
     axes = []
     for name, spec in flat.items():
         bad = set(spec) - _AXIS_KEYS
         if bad:
-            raise ValueError(
+            raise BadInput(
                 f"axis {name}: unknown key {sorted(bad)[0]!r}: allowed keys are "
                 f"{', '.join(sorted(_AXIS_KEYS))}"
             )
         if "values" in spec and not isinstance(spec["values"], list):
-            raise ValueError(f"axis {name}: values = {spec['values']!r}: must be a list")
+            raise BadInput(f"axis {name}: values = {spec['values']!r}: must be a list")
         axes.append(
             Axis(name=name, **{k: tuple(v) if k == "values" else v for k, v in spec.items()})
         )
     fixed = raw.get("set", {})
     if not isinstance(fixed, dict):
-        raise ValueError(f"set = {fixed!r}: must be a table of NAME = VALUE")
+        raise BadInput(f"set = {fixed!r}: must be a table of NAME = VALUE")
     fixed = _flatten(fixed, lambda v: not isinstance(v, dict), "set")
     for name, value in fixed.items():
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"set {name} = {value!r}: must be a number")
+            raise BadInput(f"set {name} = {value!r}: must be a number")
         decl = space.info(name)
         if not decl.range.contains(value):
-            raise ValueError(f"set {name} = {value:g}: must be {decl.allowed}")
+            raise BadInput(f"set {name} = {value:g}: must be {decl.allowed}")
     kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set", "gains")}
     if "gains" in raw:
         kw["gains"] = _gains_files(raw["gains"], base)
     for key in ("controllers", *_OPTION_LISTS):
         if key in kw:
             if not isinstance(kw[key], list):
-                raise ValueError(f"{key} = {kw[key]!r}: must be a list")
+                raise BadInput(f"{key} = {kw[key]!r}: must be a list")
             kw[key] = tuple(kw[key])
     for key in ("T", "dt"):
         if key in kw:
             if isinstance(kw[key], bool) or not isinstance(kw[key], int | float):
-                raise ValueError(f"{key} = {kw[key]!r}: must be a number (s)")
+                raise BadInput(f"{key} = {kw[key]!r}: must be a number (s)")
             kw[key] = float(kw[key])
     return SweepDesign(axes=tuple(axes), kind=raw.get("design", "grid"), values=fixed, **kw)
 
@@ -418,11 +422,11 @@ def load_design(path: str | Path) -> SweepDesign:
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"config {str(path)!r}: no such file") from None
+        raise BadInput(f"config {str(path)!r}: no such file") from None
     except IsADirectoryError:
-        raise ValueError(f"config {str(path)!r}: is a folder, not a TOML file") from None
+        raise BadInput(f"config {str(path)!r}: is a folder, not a TOML file") from None
     except UnicodeDecodeError:
-        raise ValueError(f"config {str(path)!r}: not a text file") from None
+        raise BadInput(f"config {str(path)!r}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"config {str(path)!r}: malformed TOML: {exc}") from None
+        raise BadInput(f"config {str(path)!r}: malformed TOML: {exc}") from None
     return design_from_dict(raw, path.parent)

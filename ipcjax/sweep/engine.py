@@ -3,11 +3,11 @@
 Per controller structure one function is compiled: ``shard_map`` over the devices of a
 1-D mesh, each device running :func:`ipcjax.batch.metrics_in_lanes` on its share. A chunk
 of rows is padded to a multiple of ``devices x lanes`` and its metrics are written to
-``OUT/chunks/`` as soon as they are back, so an interruption loses at most the chunk in
-flight; ``resume=True`` skips the chunks already on disk. The final table
-``OUT/rollouts.parquet`` is written atomically (temporary file, then rename). Because every
-device runs the same lane-block program, a rollout's numbers do not depend on the chunk
-size or the number of devices.
+``OUT/chunks/`` as soon as they are back (the folder's files: :mod:`ipcjax.sweep.store`),
+so an interruption loses at most the chunk in flight; ``resume=True`` skips the chunks
+already on disk. The final table ``OUT/rollouts.parquet`` is streamed from the chunks.
+Because every device runs the same lane-block program, a rollout's numbers do not depend
+on the chunk size or the number of devices.
 """
 
 from __future__ import annotations
@@ -30,25 +30,36 @@ from jax.sharding import Mesh, PartitionSpec
 
 from ipcjax import __version__, space
 from ipcjax.control.registry import ControllerSpec, make
+from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
-from ipcjax.sim.batch import metrics_in_lanes, pad_to_lanes
+from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lanes
 from ipcjax.sim.metrics import METRIC_NAMES
-from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
+from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
+from ipcjax.sweep.interrupt import deferred_interrupts, raise_if_interrupted
+from ipcjax.sweep.store import (
+    MANIFEST_FILE,
+    ROLLOUTS_FILE,
+    prepare_folder,
+    read_chunk,
+    read_rollouts,
+    write_final,
+    write_parquet,
+    write_text,
+)
 
 __all__ = [
     "run_sweep",
     "evaluate",
     "evaluate_points",
     "read_rollouts",
+    "check_design",
+    "prepare_folder",
     "chunk_runner",
     "params_for_rows",
     "ROLLOUTS_FILE",
 ]
-
-ROLLOUTS_FILE = "rollouts.parquet"
-_MANIFEST = "manifest.json"
 
 
 def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
@@ -69,8 +80,11 @@ def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFram
         lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)),
         base_params(design, spec),
     )
+    labels = {n: f"set {n}" for n in design.values}
     for axis in design.axes:
-        batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), f"axis {axis.name}")
+        labels[axis.name] = f"axis {axis.name}"
+        batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), labels[axis.name])
+    check_initial_state(batch, labels)
     return batch
 
 
@@ -124,51 +138,28 @@ def _versions(devices, processes: int = 1) -> dict:
     }
 
 
-def _write_parquet(df: pd.DataFrame, path: Path, metadata: dict) -> pd.DataFrame:
-    """Write ``df`` atomically; return it as it reads back (the types on disk)."""
-    table = pa.Table.from_pandas(df, preserve_index=False)
-    meta = dict(table.schema.metadata or {})
-    meta[b"ipcjax"] = json.dumps(metadata).encode()
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table.replace_schema_metadata(meta), tmp)
-    os.replace(tmp, path)  # atomic: a reader sees the old file or the whole new one
-    return table.to_pandas()
-
-
-def read_rollouts(out: str | Path) -> tuple[pd.DataFrame, dict]:
-    """The rollouts table of a finished sweep and its metadata (design, versions)."""
-    path = Path(out) / ROLLOUTS_FILE
-    if not path.exists():
-        raise ValueError(f"{str(path)!r}: no such file (run the sweep first)")
-    table = pq.read_table(path)
-    meta = json.loads(table.schema.metadata[b"ipcjax"])
-    return table.to_pandas(), meta
-
-
-# Lane-block width of a sweep, per platform: wide enough to amortise the scan's per-step
-# overhead (on 2 CPU cores 128 lanes run 3x faster than 8), a few thousand to fill a GPU.
-# Any width of 2 or more gives the same numbers here (tests/test_sweep.py checks 8 against
-# the sweep width), so a sweep row still equals ipcjax.simulate's rollout, which uses 8.
-SWEEP_LANES = {"cpu": 128, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
+# The lane width per platform is one for everything (ipcjax.sim.batch.LANES), so a sweep
+# row equals the same rollout run alone (ipcjax.simulate) bit for bit.
+SWEEP_LANES = LANES
 
 
 def sweep_lanes(devices) -> int:
     """The default lane width on these devices' platform."""
-    return SWEEP_LANES.get(devices[0].platform, 128)
+    return default_lanes(devices[0].platform)
 
 
 def _check_sizes(chunk_size, lanes):
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
-        raise ValueError(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+        raise BadInput(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
     if not (isinstance(lanes, int) and lanes >= 1):
-        raise ValueError(f"lanes = {lanes!r}: must be an integer >= 1")
+        raise BadInput(f"lanes = {lanes!r}: must be an integer >= 1")
 
 
 def _devices(devices: int | None) -> list:
     available = jax.local_devices()  # this process's own (all of them in a single process)
     n_dev = len(available) if devices is None else devices
     if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
-        raise ValueError(
+        raise BadInput(
             f"devices = {devices!r}: must be between 1 and the {len(available)} "
             "device(s) this process has (on CPU ipcjax makes one per core; "
             "IPCJAX_CPU_DEVICES=N before starting chooses another number)"
@@ -270,6 +261,30 @@ def _barrier(name: str) -> None:
         multihost_utils.sync_global_devices(name)
 
 
+# Closed-loop steps per sweep above which a design is a typo, not an experiment: 10^13 is
+# about a month at the ~5 M steps/s of two CPU cores.
+MAX_SWEEP_STEPS = 10**13
+_CHECK_ROWS = 65_536  # rows validated per block (bounded memory for any design size)
+
+
+def check_design(design: SweepDesign) -> int:
+    """Check everything a sweep of ``design`` will use, before anything is written: the
+    horizon (a whole number of samples), the total work, and every row's parameters
+    (ranges, initial state inside the failure limits). Returns the number of rollouts."""
+    n_steps = n_steps_for(design.T, design.dt)
+    table = rollout_table(design)
+    if len(table) * n_steps > MAX_SWEEP_STEPS:
+        raise BadInput(
+            f"{len(table)} rollouts x {n_steps} samples = {len(table) * n_steps:.3g} "
+            f"closed-loop steps: at most {MAX_SWEEP_STEPS:.0e} per sweep (weeks of compute); "
+            "shorten T or use fewer points or seeds"
+        )
+    for _, spec, rows in _structures(design, table):
+        for start in range(0, len(rows), _CHECK_ROWS):
+            params_for_rows(design, spec, rows.iloc[start : start + _CHECK_ROWS])
+    return len(table)
+
+
 def run_sweep(
     design: SweepDesign,
     out: str | Path,
@@ -278,11 +293,21 @@ def run_sweep(
     devices: int | None = None,
     lanes: int | None = None,
     resume: bool = False,
+    overwrite: bool = False,
     quiet: bool = False,
     csv: bool = False,
+    load: bool = True,
     on_chunk: Callable[[str], None] | None = None,
 ) -> pd.DataFrame | None:
     """Run every rollout of ``design`` and return the tidy table (one row per rollout).
+
+    Everything is checked (:func:`check_design`) before the folder is touched. Each chunk is
+    written to ``out/chunks/`` as soon as it is computed, and the final
+    ``out/rollouts.parquet`` is streamed from them, so memory does not grow with the number
+    of rollouts (beyond the row table of the design). Ctrl-C or SIGTERM stops the sweep
+    after the chunk in flight with :class:`~ipcjax.sweep.interrupt.Interrupted`; the
+    chunks on disk stay valid and ``resume=True`` continues from them (an unreadable chunk
+    is computed again, with a note).
 
     In a multi-process run (``jax.distributed.initialize`` called before, every process
     given the same ``out`` on a shared file system) each process computes every
@@ -299,77 +324,73 @@ def run_sweep(
         lanes: lane-block width (see :mod:`ipcjax.sim.batch`; default per platform,
             :data:`SWEEP_LANES`).
         resume: keep the chunks already in ``out`` (the design must be the same).
+        overwrite: replace a sweep already in ``out`` (without it, and without ``resume``,
+            such a folder is refused).
         quiet: no progress bar.
         csv: also write ``rollouts.csv``.
+        load: return the table (read back from ``rollouts.parquet``); ``False`` returns
+            ``None`` and keeps memory bounded for any size.
         on_chunk: called with each chunk's name after it is computed (tests, logging).
     """
     devs = _devices(devices)
     lanes = sweep_lanes(devs) if lanes is None else lanes
     _check_sizes(chunk_size, lanes)
+    total = check_design(design)
     rank, n_proc = jax.process_index(), jax.process_count()
     out = Path(out)
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
-    manifest_path = out / _MANIFEST
+    manifest_path = out / MANIFEST_FILE
     if resume and manifest_path.exists():
         old = json.loads(manifest_path.read_text())
         if old != json.loads(json.dumps(manifest)):  # tuples come back as lists
-            raise ValueError(
+            raise BadInput(
                 f"--resume: {str(out)!r} holds a different sweep (design, chunk "
                 "size or lanes differ); use a new --out or drop --resume"
             )
     if rank == 0:
-        if not resume and chunk_dir.exists() and any(chunk_dir.iterdir()):
-            for stale in chunk_dir.glob("*.parquet"):
-                stale.unlink()
+        prepare_folder(out, resume=resume, overwrite=overwrite)
         chunk_dir.mkdir(parents=True, exist_ok=True)
-        _write_text(manifest_path, json.dumps(manifest, indent=1))
+        write_text(manifest_path, json.dumps(manifest, indent=1))
     _barrier("ipcjax-sweep-start")  # nobody computes before the folder is clean
 
     table = rollout_table(design)
     from tqdm import tqdm  # a text bar: no widget needed in a notebook
 
-    bar = tqdm(total=len(table), unit="rollout", disable=quiet or rank > 0, smoothing=0.1)
-    parts, names, g = [], [], 0
-    for s_idx, spec, rows in _structures(design, table):
-        for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
-            block = rows.iloc[start : start + chunk_size]
-            name = f"s{s_idx:02d}-c{c_idx:06d}"
-            names.append(name)
-            mine, g = g % n_proc == rank, g + 1
-            path = chunk_dir / f"{name}.parquet"
-            if not mine:
-                pass
-            elif resume and path.exists():
-                parts.append(pq.read_table(path).to_pandas())
-            else:
-                frame = _chunk(design, spec, block, devs, lanes)
-                parts.append(_write_parquet(frame, path, {"chunk": name}))
-                if on_chunk is not None:
-                    on_chunk(name)
-            bar.update(len(block))
-    bar.close()
-    _barrier("ipcjax-sweep-chunks")  # every chunk is on disk
-    if rank > 0:
-        return None
-    if n_proc > 1:  # the other processes' chunks, from the shared folder
-        parts = [pq.read_table(chunk_dir / f"{n}.parquet").to_pandas() for n in names]
-    result = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
-    metadata = {
-        "design": design.to_dict(),
-        "versions": _versions(devs, n_proc),
-        "chunk_size": chunk_size,
-        "lanes": lanes,
-    }
-    result = _write_parquet(result, out / ROLLOUTS_FILE, metadata)
+    bar = tqdm(total=total, unit="rollout", disable=quiet or rank > 0, smoothing=0.1)
+    paths, g, saved = [], 0, 0
+    with deferred_interrupts() as flag:
+        for s_idx, spec, rows in _structures(design, table):
+            for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
+                block = rows.iloc[start : start + chunk_size]
+                path = chunk_dir / f"s{s_idx:02d}-c{c_idx:06d}.parquet"
+                paths.append(path)
+                mine, g = g % n_proc == rank, g + 1
+                done = resume and path.exists() and read_chunk(path, block) is not None
+                if mine and not done:
+                    frame = _chunk(design, spec, block, devs, lanes)
+                    write_parquet(frame, path, {"chunk": path.stem})
+                    if on_chunk is not None:
+                        on_chunk(path.stem)
+                saved += len(block) if mine else 0
+                bar.update(len(block))
+                raise_if_interrupted(flag, saved, total, chunk_dir)
+        bar.close()
+        _barrier("ipcjax-sweep-chunks")  # every chunk is on disk
+        if rank > 0:
+            return None
+        metadata = {
+            "design": design.to_dict(),
+            "versions": _versions(devs, n_proc),
+            "chunk_size": chunk_size,
+            "lanes": lanes,
+        }
+        write_final(paths, out / ROLLOUTS_FILE, metadata)
     if csv:
         tmp = out / "rollouts.csv.tmp"
-        result.to_csv(tmp, index=False)
+        first = True
+        for batch in pq.ParquetFile(out / ROLLOUTS_FILE).iter_batches(batch_size=65_536):
+            batch.to_pandas().to_csv(tmp, index=False, header=first, mode="w" if first else "a")
+            first = False
         os.replace(tmp, out / "rollouts.csv")
-    return result
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    return read_rollouts(out)[0] if load else None

@@ -22,6 +22,7 @@ import tomllib
 from pathlib import Path
 
 from ipcjax.control.registry import entry
+from ipcjax.errors import BadInput
 from ipcjax.gainsfile import read_gains
 from ipcjax.model.scenarios import SCENARIOS
 from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict
@@ -71,22 +72,22 @@ class TuneConfig:
     def __post_init__(self):
         e = entry(self.controller)
         if "switching" in e.options and self.train.switchings != ("sat",):
-            raise ValueError("switching: tuning needs sat(S/phi); sign(S) has no useful gradient")
+            raise BadInput("switching: tuning needs sat(S/phi); sign(S) has no useful gradient")
         if self.objective not in OBJECTIVES:
-            raise ValueError(
+            raise BadInput(
                 f"objective = {self.objective!r}: must be one of {', '.join(OBJECTIVES)}"
             )
         if not 0 < self.cvar_level < 1:
-            raise ValueError(f"cvar_level = {self.cvar_level!r}: must be in (0, 1)")
+            raise BadInput(f"cvar_level = {self.cvar_level!r}: must be in (0, 1)")
         for name, v, ok, allowed in (
             ("steps", self.steps, isinstance(self.steps, int) and self.steps >= 1, ">= 1"),
             ("learning_rate", self.learning_rate, _positive(self.learning_rate), "> 0"),
             ("clip", self.clip, _positive(self.clip), "> 0"),
         ):
             if isinstance(v, bool) or not ok:
-                raise ValueError(f"{name} = {v!r}: must be {allowed}")
+                raise BadInput(f"{name} = {v!r}: must be {allowed}")
         if not self.heldout:
-            raise ValueError("heldout: at least one held-out design is needed")
+            raise BadInput("heldout: at least one held-out design is needed")
 
 
 def _positive(v) -> bool:
@@ -187,34 +188,34 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"config {str(path)!r}: no such file") from None
+        raise BadInput(f"config {str(path)!r}: no such file") from None
     except (IsADirectoryError, UnicodeDecodeError):
-        raise ValueError(f"config {str(path)!r}: not a TOML text file") from None
+        raise BadInput(f"config {str(path)!r}: not a TOML text file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"config {str(path)!r}: malformed TOML: {exc}") from None
+        raise BadInput(f"config {str(path)!r}: malformed TOML: {exc}") from None
     unknown = set(raw) - _KEYS
     if unknown:
-        raise ValueError(
+        raise BadInput(
             f"config {str(path)!r}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
             f"{', '.join(sorted(_KEYS))}"
         )
     name = controller or raw.get("controller")
     if not isinstance(name, str):
-        raise ValueError(f'config {str(path)!r}: name the controller (controller = "...")')
+        raise BadInput(f'config {str(path)!r}: name the controller (controller = "...")')
     if controller and raw.get("controller") not in (None, controller):
-        raise ValueError(f"config {str(path)!r} is for {raw['controller']}, not {controller}")
+        raise BadInput(f"config {str(path)!r} is for {raw['controller']}, not {controller}")
     kw = {}
     if "train" in raw:
         kw["train"] = _design(raw["train"], name, path, "train")
     if "heldout" in raw:
         if not isinstance(raw["heldout"], dict) or not raw["heldout"]:
-            raise ValueError("heldout: must hold at least one [heldout.NAME] design")
+            raise BadInput("heldout: must hold at least one [heldout.NAME] design")
         kw["heldout"] = {
             k: _design(v, name, path, f"heldout.{k}") for k, v in raw["heldout"].items()
         }
     if "free" in raw:
         if not isinstance(raw["free"], list):
-            raise ValueError(f"free = {raw['free']!r}: must be a list of gain names")
+            raise BadInput(f"free = {raw['free']!r}: must be a list of gain names")
         kw["free"] = tuple(f if f.startswith("gains.") else f"gains.{f}" for f in raw["free"])
     if "bounds" in raw:
         kw["bounds"] = _bounds(raw["bounds"])
@@ -223,12 +224,12 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
         kw["start"] = read_gains(base / raw["start"], controller=name)[1]
     if "weights" in raw:
         if not isinstance(raw["weights"], dict):
-            raise ValueError("weights: must be a table")
+            raise BadInput("weights: must be a table")
         try:
             kw["weights"] = Weights(**raw["weights"])
         except TypeError:
             allowed = ", ".join(f.name for f in dataclasses.fields(Weights))
-            raise ValueError(f"weights: unknown weight; allowed: {allowed}") from None
+            raise BadInput(f"weights: unknown weight; allowed: {allowed}") from None
     for key in (
         "objective",
         "cvar_level",
@@ -245,17 +246,17 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
 
 def _design(raw, controller, path, where) -> SweepDesign:
     if not isinstance(raw, dict):
-        raise ValueError(f"{where}: must be a table (a sweep design)")
+        raise BadInput(f"{where}: must be a table (a sweep design)")
     raw = {"controllers": [controller], **raw}
     try:
         return design_from_dict(raw, path.parent)
     except ValueError as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        raise BadInput(f"{where}: {exc}") from None
 
 
 def _bounds(raw) -> dict:
     if not isinstance(raw, dict):
-        raise ValueError("bounds: must be a table of NAME = [low, high]")
+        raise BadInput("bounds: must be a table of NAME = [low, high]")
     out = {}
     for k, v in raw.items():
         if isinstance(v, dict):  # [bounds.gains] k1 = [..]
@@ -263,6 +264,6 @@ def _bounds(raw) -> dict:
                 out.update(_bounds({f"{k}.{kk}": vv}))
             continue
         if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
-            raise ValueError(f"bounds {k} = {v!r}: must be [low, high]")
+            raise BadInput(f"bounds {k} = {v!r}: must be [low, high]")
         out[k if k.startswith("gains.") else f"gains.{k}"] = (float(v[0]), float(v[1]))
     return out

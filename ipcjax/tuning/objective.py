@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
@@ -54,7 +55,7 @@ class Weights:
             v = getattr(self, f.name)
             number = isinstance(v, int | float) and not isinstance(v, bool)
             if not (number and 0 <= v < math.inf):
-                raise ValueError(f"weights.{f.name} = {v!r}: must be a finite number >= 0")
+                raise BadInput(f"weights.{f.name} = {v!r}: must be a finite number >= 0")
 
 
 class TrainingSet(NamedTuple):
@@ -115,13 +116,13 @@ class Objective:
 
     def __post_init__(self):
         if self.kind not in OBJECTIVES:
-            raise ValueError(f"objective = {self.kind!r}: must be one of {', '.join(OBJECTIVES)}")
+            raise BadInput(f"objective = {self.kind!r}: must be one of {', '.join(OBJECTIVES)}")
         if not 0 < self.level < 1:
-            raise ValueError(f"cvar level = {self.level!r}: must be in (0, 1)")
+            raise BadInput(f"cvar level = {self.level!r}: must be in (0, 1)")
         theta0 = jnp.asarray(self.parametrization.theta())
         scale = float(jax.jit(self.raw)(theta0))  # once, outside any trace
         if not (np.isfinite(scale) and scale > 0):
-            raise ValueError(f"the starting cost is {scale}: cannot normalise the objective")
+            raise BadInput(f"the starting cost is {scale}: cannot normalise the objective")
         object.__setattr__(self, "scale", scale)
 
     def metrics(self, theta) -> Metrics:

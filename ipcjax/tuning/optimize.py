@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ipcjax.errors import BadInput
+
 __all__ = ["Step", "SearchResult", "gradient_descent", "random_search", "cma_es"]
 
 
@@ -241,4 +243,4 @@ def _population_search(
 
 def _positive_int(name, v):
     if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-        raise ValueError(f"{name} = {v!r}: must be an integer >= 1")
+        raise BadInput(f"{name} = {v!r}: must be an integer >= 1")

@@ -23,6 +23,7 @@ import numpy as np
 
 from ipcjax._pytree import param_specs
 from ipcjax.control.registry import entry
+from ipcjax.errors import BadInput
 
 __all__ = ["Parametrization", "make_parametrization"]
 
@@ -86,13 +87,13 @@ class Parametrization:
             if math.isfinite(m.high):
                 u = (v - low) / (m.high - low)
                 if not 0 < u < 1:
-                    raise ValueError(
+                    raise BadInput(
                         f"{m.name} = {v:g}: the start must lie inside ({low:g}, {m.high:g})"
                     )
                 out[j] = math.log(u / (1 - u))
             elif m.above is not None or math.isfinite(m.low):
                 if not v > low:
-                    raise ValueError(f"{m.name} = {v:g}: the start must be > {low:g}")
+                    raise BadInput(f"{m.name} = {v:g}: the start must be > {low:g}")
                 out[j] = math.log(v - low)
             else:
                 out[j] = v
@@ -140,19 +141,19 @@ def make_parametrization(
     names = [f"gains.{f}" for f in specs]
     free = tuple(names if free is None else free)
     if not free:
-        raise ValueError("free: name at least one gain to tune")
+        raise BadInput("free: name at least one gain to tune")
     for n in free:
         if n not in names:
-            raise ValueError(
+            raise BadInput(
                 f"free {n}: controller {controller} has no such gain (its gains: "
                 f"{', '.join(names)})"
             )
     if len(set(free)) != len(free):
-        raise ValueError(f"free = {list(free)}: each gain may appear once")
+        raise BadInput(f"free = {list(free)}: each gain may appear once")
     bounds = dict(bounds or {})
     for n in bounds:
         if n not in free:
-            raise ValueError(f"bounds {n}: only free gains take bounds (free: {', '.join(free)})")
+            raise BadInput(f"bounds {n}: only free gains take bounds (free: {', '.join(free)})")
     defaults = cls()
     values = {n: float(getattr(defaults, n[len("gains.") :])) for n in names}
     values.update({k: float(v) for k, v in (start or {}).items()})
@@ -166,9 +167,9 @@ def make_parametrization(
         if n in bounds:
             lo, hi = (float(b) for b in bounds[n])
             if not lo < hi:
-                raise ValueError(f"bounds {n} = [{lo:g}, {hi:g}]: must have low < high")
+                raise BadInput(f"bounds {n} = [{lo:g}, {hi:g}]: must have low < high")
             if not (r.contains(lo) or lo == r.low) or not (r.contains(hi) or hi == r.high):
-                raise ValueError(
+                raise BadInput(
                     f"bounds {n} = [{lo:g}, {hi:g}]: must lie in the declared range "
                     f"{r.text(specs[field].unit)}"
                 )

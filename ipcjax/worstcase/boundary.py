@@ -27,6 +27,7 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import Axis, SweepDesign
 from ipcjax.sweep.engine import evaluate_points
@@ -101,11 +102,11 @@ def critical_values(
         end; ``"fails at start"``), ``tolerance`` and the rollouts spent.
     """
     if not (math.isfinite(low) and math.isfinite(high) and high > low):
-        raise ValueError(f"range of {name}: [{low:g}, {high:g}] must be finite with high > low")
+        raise BadInput(f"range of {name}: [{low:g}, {high:g}] must be finite with high > low")
     if not 0 < tolerance < 1:
-        raise ValueError(f"tolerance = {tolerance!r}: must be in (0, 1)")
+        raise BadInput(f"tolerance = {tolerance!r}: must be in (0, 1)")
     if direction not in ("up", "down"):
-        raise ValueError(f"direction = {direction!r}: must be up or down")
+        raise BadInput(f"direction = {direction!r}: must be up or down")
     log = name.endswith("scale") if log is None else log
     Input(name, low, high, log)  # checks that a log range has low > 0
     spec = ControllerSpec(controller)
@@ -113,10 +114,10 @@ def critical_values(
     if start is None:
         start = float(np.clip(space.info(name, spec).default, low, high))
     if not low <= start <= high:
-        raise ValueError(f"start = {start:g}: must lie in [{low:g}, {high:g}]")
+        raise BadInput(f"start = {start:g}: must lie in [{low:g}, {high:g}]")
     end = high if direction == "up" else low
     if end == start:
-        raise ValueError(f"start = {start:g} is the {direction} end of the range: nothing to walk")
+        raise BadInput(f"start = {start:g} is the {direction} end of the range: nothing to walk")
     n_seeds = (seeds or design.seeds) if spec.uses_key else 1
     seed_ids = design.first_seed + np.arange(n_seeds)
     values = np.geomspace(start, end, grid) if log else np.linspace(start, end, grid)
@@ -236,7 +237,7 @@ def boundary_curve(
     scan = evaluate_points(design, spec, pd.DataFrame({x.name: vx, y.name: vy}))
     scan = scan.failed.to_numpy(bool).reshape(grid, rays)
     if scan[0].any():
-        raise ValueError(f"the safe point {safe} fails: choose a point that does not")
+        raise BadInput(f"the safe point {safe} fails: choose a point that does not")
     first = np.where(scan.any(axis=0), scan.argmax(axis=0), -1)
     active = first > 0
     lo = np.where(active, ts[np.maximum(first - 1, 0), np.arange(rays)], t_max)

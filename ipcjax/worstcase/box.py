@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ipcjax import space
+from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 
 __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
@@ -41,16 +42,16 @@ class Box:
     def __post_init__(self):
         object.__setattr__(self, "dims", tuple(self.dims))
         if not self.dims:
-            raise ValueError("box: name at least one parameter with low and high")
+            raise BadInput("box: name at least one parameter with low and high")
         names = [d.name for d in self.dims]
         if len(set(names)) != len(names):
-            raise ValueError(f"box: {names}: each name may appear once")
+            raise BadInput(f"box: {names}: each name may appear once")
         for d in self.dims:
             decl = space.info(d.name)  # unknown names fail here, with a hint
             for end in ("low", "high"):
                 v = getattr(d, end)
                 if not (decl.range.contains(v) or v == decl.range.low):
-                    raise ValueError(f"box {d.name}: {end} = {v:g}: must be {decl.allowed}")
+                    raise BadInput(f"box {d.name}: {end} = {v:g}: must be {decl.allowed}")
 
     @property
     def names(self) -> list[str]:
@@ -93,46 +94,44 @@ class Box:
 def box_from_dict(raw: dict, where: str = "box") -> Box:
     """A box from parsed TOML: one ``{low, high[, log]}`` table per name."""
     if not isinstance(raw, dict) or not raw:
-        raise ValueError(f"{where}: empty; give one [NAME] table with low and high per parameter")
+        raise BadInput(f"{where}: empty; give one [NAME] table with low and high per parameter")
     dims = []
 
     def visit(table, prefix):
         for key, spec in table.items():
             name = prefix + key
             if not isinstance(spec, dict):
-                raise ValueError(f"{where} {name} = {spec!r}: must be a table with low and high")
+                raise BadInput(f"{where} {name} = {spec!r}: must be a table with low and high")
             if {"low", "high"} & set(spec):
                 bad = set(spec) - {"low", "high", "log"}
                 if bad:
-                    raise ValueError(
+                    raise BadInput(
                         f"{where} {name}: unknown key {sorted(bad)[0]!r}: allowed are low, "
                         "high, log"
                     )
                 lo, hi = spec.get("low"), spec.get("high")
                 for end, v in (("low", lo), ("high", hi)):
                     if isinstance(v, bool) or not isinstance(v, int | float):
-                        raise ValueError(f"{where} {name}: {end} = {v!r}: must be a number")
+                        raise BadInput(f"{where} {name}: {end} = {v!r}: must be a number")
                 if not (math.isfinite(lo) and math.isfinite(hi)) or not hi > lo:
-                    raise ValueError(
+                    raise BadInput(
                         f"{where} {name}: [{lo:g}, {hi:g}] is empty or inverted: high must be "
                         "> low, both finite"
                     )
                 log = spec.get("log", False)
                 if not isinstance(log, bool):
-                    raise ValueError(f"{where} {name}: log = {log!r}: must be true or false")
+                    raise BadInput(f"{where} {name}: log = {log!r}: must be true or false")
                 dims.append(Input(name, float(lo), float(hi), log))
             elif spec:
                 visit(spec, name + ".")
             else:
-                raise ValueError(f"{where} {name}: an empty table; needs low and high")
+                raise BadInput(f"{where} {name}: an empty table; needs low and high")
 
     visit(raw, "")
     try:
         return Box(tuple(dims))
     except ValueError as exc:
-        raise ValueError(
-            f"{where}: {exc}" if not str(exc).startswith(where) else str(exc)
-        ) from None
+        raise BadInput(f"{where}: {exc}" if not str(exc).startswith(where) else str(exc)) from None
 
 
 def load_box(path: str | Path) -> Box:
@@ -142,11 +141,11 @@ def load_box(path: str | Path) -> Box:
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"{where}: no such file") from None
+        raise BadInput(f"{where}: no such file") from None
     except (IsADirectoryError, UnicodeDecodeError):
-        raise ValueError(f"{where}: not a TOML text file") from None
+        raise BadInput(f"{where}: not a TOML text file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{where}: malformed TOML: {exc}") from None
+        raise BadInput(f"{where}: malformed TOML: {exc}") from None
     return box_from_dict(raw, where)
 
 

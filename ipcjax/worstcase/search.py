@@ -34,6 +34,7 @@ from scipy.stats import qmc
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign
@@ -66,7 +67,7 @@ def severity(m, kind: str, T: float) -> jax.Array:
         return m.settling_surrogate_theta
     if kind == "energy":
         return m.control_energy
-    raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
 
 
 def confirmed_severity(df: pd.DataFrame, kind: str, T: float) -> np.ndarray:
@@ -81,7 +82,7 @@ def confirmed_severity(df: pd.DataFrame, kind: str, T: float) -> np.ndarray:
         return np.nan_to_num(df.settling_time_theta.to_numpy(float), nan=T)
     if kind == "energy":
         return df.control_energy.to_numpy(float)
-    raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
 
 
 def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
@@ -196,7 +197,7 @@ def gradient_search(
         sharpness: ``surrogate.beta_theta`` of the soft maximum, unless ``base`` sets it.
     """
     if kind not in SEVERITIES:
-        raise ValueError(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+        raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
     spec = ControllerSpec(controller)
     box.check(spec)
     design = _design(base, controller, sharpness)
