@@ -4,7 +4,7 @@
 
 All five paper controllers x four scenarios, for each composition (hierarchical, paper)
 and, for the ELM controllers, each ELM law (lyapunov, paper). ELM rows are the median and
-interquartile range over ``--seeds`` ELM seeds (one vmapped batch, ipcjax.batch); the
+interquartile range over ``--seeds`` ELM seeds (one vmapped batch, ipcjax.sim.batch); the
 others are deterministic single rollouts. Failed rollouts are counted and excluded from
 the medians, never averaged in. Writes ``table3.csv``, ``table3.md`` and ``fig*.png``.
 """

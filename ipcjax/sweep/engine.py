@@ -1,7 +1,7 @@
 """Run a :class:`~ipcjax.sweep.design.SweepDesign`: chunked, sharded, resumable.
 
 Per controller structure one function is compiled: ``shard_map`` over the devices of a
-1-D mesh, each device running :func:`ipcjax.batch.metrics_in_lanes` on its share. A chunk
+1-D mesh, each device running :func:`ipcjax.sim.batch.metrics_in_lanes` on its share. A chunk
 of rows is padded to a multiple of ``devices x lanes`` and its metrics are written to
 ``OUT/chunks/`` as soon as they are back (the folder's files: :mod:`ipcjax.sweep.store`),
 so an interruption loses at most the chunk in flight; ``resume=True`` skips the chunks
