@@ -132,10 +132,10 @@ def _estimate(n_rollouts: int, n_steps: int, devices) -> str:
         return head
     s = steps / (rate * len(devices))
     if s < 120:
-        when = "under 1 s" if s < 1 else f"{s:.0f} s"
+        when = "about a second or less" if s < 1 else f"about {s:.0f} s"
     else:
-        when = f"{s / 60:.0f} min" if s < 7200 else f"{s / 3600:.1f} h"
-    return f"{head}; about {when} on {len(devices)} {devices[0].platform} device(s)"
+        when = f"about {s / 60:.0f} min" if s < 7200 else f"about {s / 3600:.1f} h"
+    return f"{head}; {when} on {len(devices)} {devices[0].platform} device(s)"
 
 
 def _resume_command(args, out: Path) -> str:
@@ -151,32 +151,28 @@ def run_sweep(args) -> int:
 
     from ipcjax.errors import BadInput
     from ipcjax.report import write_report
-    from ipcjax.sim.params import n_steps_for
     from ipcjax.sweep.design import load_design, sobol_warning
-    from ipcjax.sweep.engine import _devices, check_design, run_sweep
+    from ipcjax.sweep.engine import run_sweep
     from ipcjax.sweep.interrupt import Interrupted
-    from ipcjax.sweep.store import prepare_folder
 
     design = load_design(args.config)
     out = Path(args.out or Path("results") / Path(args.config).stem)
     check_output_folder(out, "--out")
-    if args.resume and args.overwrite:
-        raise BadInput("--resume and --overwrite: choose one")
-    if out.exists() and not args.resume and not args.overwrite:
-        prepare_folder(out, resume=False, overwrite=False)  # refuses a folder with a sweep
     _initialize(args)
-    n = check_design(design)  # every row, before anything is written
-    devs = _devices(args.devices)
-    if n > CONFIRM_ROLLOUTS and not args.yes:
-        raise BadInput(
-            f"{_estimate(n, n_steps_for(design.T, design.dt), devs)}: more than "
-            f"{CONFIRM_ROLLOUTS:,} rollouts; add --yes to start"
-        )
-    if not args.quiet and jax.process_index() == 0:
-        print(f"sweep: {_estimate(n, n_steps_for(design.T, design.dt), devs)}", file=sys.stderr)
-    warning = sobol_warning(design)
-    if warning:
-        print(f"ipcjax: warning: {warning}", file=sys.stderr)
+
+    def announce(n: int, n_steps: int, devs) -> None:
+        """After every row is checked, before anything is written."""
+        if n > CONFIRM_ROLLOUTS and not args.yes:
+            raise BadInput(
+                f"{_estimate(n, n_steps, devs)}: more than {CONFIRM_ROLLOUTS:,} rollouts; "
+                "add --yes to start"
+            )
+        if not args.quiet and jax.process_index() == 0:
+            print(f"sweep: {_estimate(n, n_steps, devs)}", file=sys.stderr)
+        warning = sobol_warning(design)
+        if warning:
+            print(f"ipcjax: warning: {warning}", file=sys.stderr)
+
     try:
         run_sweep(
             design,
@@ -188,6 +184,7 @@ def run_sweep(args) -> int:
             quiet=args.quiet,
             csv=args.csv,
             load=False,
+            on_start=announce,
         )
     except Interrupted as exc:
         exc.resume_hint = _resume_command(args, out)

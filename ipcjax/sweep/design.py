@@ -18,7 +18,6 @@ import dataclasses
 import itertools
 import json
 import math
-import tomllib
 import warnings
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import pandas as pd
 from scipy.stats import qmc
 
 from ipcjax import space
+from ipcjax._toml import read_toml
 from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry, registered
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gains_from_values, read_gains
@@ -419,14 +419,4 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
 def load_design(path: str | Path) -> SweepDesign:
     """Read and check a TOML design file."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise BadInput(f"config {str(path)!r}: no such file") from None
-    except IsADirectoryError:
-        raise BadInput(f"config {str(path)!r}: is a folder, not a TOML file") from None
-    except UnicodeDecodeError:
-        raise BadInput(f"config {str(path)!r}: not a text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"config {str(path)!r}: malformed TOML: {exc}") from None
-    return design_from_dict(raw, path.parent)
+    return design_from_dict(read_toml(path, f"config {str(path)!r}"), path.parent)

@@ -41,6 +41,7 @@ from ipcjax.sweep.interrupt import deferred_interrupts, raise_if_interrupted
 from ipcjax.sweep.store import (
     MANIFEST_FILE,
     ROLLOUTS_FILE,
+    check_folder,
     prepare_folder,
     read_chunk,
     read_rollouts,
@@ -271,6 +272,11 @@ def check_design(design: SweepDesign) -> int:
     """Check everything a sweep of ``design`` will use, before anything is written: the
     horizon (a whole number of samples), the total work, and every row's parameters
     (ranges, initial state inside the failure limits). Returns the number of rollouts."""
+    return len(_checked_table(design))
+
+
+def _checked_table(design: SweepDesign) -> pd.DataFrame:
+    """:func:`check_design`, returning the design's row table."""
     n_steps = n_steps_for(design.T, design.dt)
     table = rollout_table(design)
     if len(table) * n_steps > MAX_SWEEP_STEPS:
@@ -282,7 +288,7 @@ def check_design(design: SweepDesign) -> int:
     for _, spec, rows in _structures(design, table):
         for start in range(0, len(rows), _CHECK_ROWS):
             params_for_rows(design, spec, rows.iloc[start : start + _CHECK_ROWS])
-    return len(table)
+    return table
 
 
 def run_sweep(
@@ -298,6 +304,7 @@ def run_sweep(
     csv: bool = False,
     load: bool = True,
     on_chunk: Callable[[str], None] | None = None,
+    on_start: Callable[[int, int, list], None] | None = None,
 ) -> pd.DataFrame | None:
     """Run every rollout of ``design`` and return the tidy table (one row per rollout).
 
@@ -331,13 +338,20 @@ def run_sweep(
         load: return the table (read back from ``rollouts.parquet``); ``False`` returns
             ``None`` and keeps memory bounded for any size.
         on_chunk: called with each chunk's name after it is computed (tests, logging).
+        on_start: called with ``(rollouts, samples per rollout, devices)`` once the design
+            is checked and before the folder is touched (to announce the run, or refuse
+            it by raising).
     """
     devs = _devices(devices)
     lanes = sweep_lanes(devs) if lanes is None else lanes
     _check_sizes(chunk_size, lanes)
-    total = check_design(design)
-    rank, n_proc = jax.process_index(), jax.process_count()
+    table = _checked_table(design)
+    total = len(table)
     out = Path(out)
+    check_folder(out, resume=resume, overwrite=overwrite)  # refusals before the announcement
+    if on_start is not None:
+        on_start(total, n_steps_for(design.T, design.dt), devs)
+    rank, n_proc = jax.process_index(), jax.process_count()
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
     manifest_path = out / MANIFEST_FILE
@@ -354,7 +368,6 @@ def run_sweep(
         write_text(manifest_path, json.dumps(manifest, indent=1))
     _barrier("ipcjax-sweep-start")  # nobody computes before the folder is clean
 
-    table = rollout_table(design)
     from tqdm import tqdm  # a text bar: no widget needed in a notebook
 
     bar = tqdm(total=total, unit="rollout", disable=quiet or rank > 0, smoothing=0.1)

@@ -32,6 +32,7 @@ __all__ = [
     "read_chunk",
     "rollouts_dataset",
     "read_rollouts",
+    "check_folder",
     "prepare_folder",
 ]
 
@@ -117,20 +118,25 @@ def _holds_sweep(out: Path) -> bool:
     return any((out / name).exists() for name in (MANIFEST_FILE, ROLLOUTS_FILE, "chunks"))
 
 
-def prepare_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
+def check_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
     """Refuse to mix two sweeps in one folder: an existing sweep is kept only with
-    ``resume``, replaced only with ``overwrite`` (its outputs removed first)."""
+    ``resume``, replaced only with ``overwrite``. Writes nothing."""
     if out.exists() and not out.is_dir():
         raise BadInput(f"out {str(out)!r}: is a file, not a folder; choose another --out")
     if resume and overwrite:
         raise BadInput("resume and overwrite: choose one (continue the sweep, or replace it)")
-    if not _holds_sweep(out) or resume:
-        return
-    if not overwrite:
+    if _holds_sweep(out) and not (resume or overwrite):
         raise BadInput(
             f"out {str(out)!r}: holds a sweep already; add --resume to continue it, "
             "--overwrite to replace it, or choose another --out"
         )
+
+
+def prepare_folder(out: Path, *, resume: bool, overwrite: bool) -> None:
+    """:func:`check_folder`, then, with ``overwrite``, remove the old sweep's outputs."""
+    check_folder(out, resume=resume, overwrite=overwrite)
+    if not _holds_sweep(out) or resume:
+        return
     import shutil
 
     for name in SWEEP_OUTPUTS:
@@ -160,7 +166,8 @@ def _unified_schema(paths: list[Path]) -> pa.Schema:
     """The schema of the whole table: what ``pd.concat`` of every chunk would give, read
     from one row of each chunk (a column empty in one chunk and not in another, such as an
     option that only some controllers take, gets the type of the filled one)."""
-    first_rows = [pq.ParquetFile(p).read_row_group(0).slice(0, 1).to_pandas() for p in paths]
+    # one batch of one row per file: no chunk is read whole twice
+    first_rows = [next(pq.ParquetFile(p).iter_batches(batch_size=1)).to_pandas() for p in paths]
     proto = pd.concat(first_rows, ignore_index=True)
     return pa.Table.from_pandas(proto, preserve_index=False).schema
 

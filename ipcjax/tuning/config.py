@@ -18,9 +18,9 @@ Defaults (:func:`default_config`):
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
+from ipcjax._toml import read_toml
 from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import read_gains
@@ -185,14 +185,7 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
     gain to ``[low, high]``; ``[weights]`` sets the cost's weights.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise BadInput(f"config {str(path)!r}: no such file") from None
-    except (IsADirectoryError, UnicodeDecodeError):
-        raise BadInput(f"config {str(path)!r}: not a TOML text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"config {str(path)!r}: malformed TOML: {exc}") from None
+    raw = read_toml(path, f"config {str(path)!r}")
     unknown = set(raw) - _KEYS
     if unknown:
         raise BadInput(

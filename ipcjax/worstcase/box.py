@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -27,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from ipcjax import space
+from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 
@@ -138,15 +138,7 @@ def load_box(path: str | Path) -> Box:
     """Read and check a box file."""
     path = Path(path)
     where = f"box {str(path)!r}"
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise BadInput(f"{where}: no such file") from None
-    except (IsADirectoryError, UnicodeDecodeError):
-        raise BadInput(f"{where}: not a TOML text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"{where}: malformed TOML: {exc}") from None
-    return box_from_dict(raw, where)
+    return box_from_dict(read_toml(path, where), where)
 
 
 # The paper's uncertainty set, widened as users ask: masses x0.25-x4 (the paper: up to
