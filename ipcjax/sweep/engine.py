@@ -348,10 +348,11 @@ def run_sweep(
     table = _checked_table(design)
     total = len(table)
     out = Path(out)
-    check_folder(out, resume=resume, overwrite=overwrite)  # refusals before the announcement
+    rank, n_proc = jax.process_index(), jax.process_count()
+    if rank == 0:  # the others would see process 0's new folder as "a sweep already"
+        check_folder(out, resume=resume, overwrite=overwrite)  # before the announcement
     if on_start is not None:
         on_start(total, n_steps_for(design.T, design.dt), devs)
-    rank, n_proc = jax.process_index(), jax.process_count()
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
     manifest_path = out / MANIFEST_FILE
