@@ -149,6 +149,53 @@ def test_local_sensitivities_of_a_rollout_match_central_differences():
         np.testing.assert_allclose(r.elasticity, r.derivative * v0[r["name"]] / r.value, rtol=1e-12)
 
 
+def test_shock_timing_has_a_derivative_that_matches_differences_over_many_samples():
+    """Onset and duration enter through the sample grid, so a rollout is piecewise constant
+    in them and their exact derivative is zero; the shock's straight-through derivative
+    (logistic edges of width dt) must match a central difference over 10 samples instead.
+    The values themselves are the rectangle's (the reference tables check that)."""
+    shock = {"shock_onset": 0.5, "shock_amplitude": 2.0, "shock_duration": 0.3}
+    pop = SweepDesign(
+        axes=(Axis("mass_scale", values=(1.0, 2.0)),),
+        seeds=1,
+        T=2.0,
+        scenario="shock",
+        values=shock,
+    )
+    names = ("shock_onset", "shock_duration")
+    df = local_sensitivities("hnftsm", pop, names=names, metrics=("rms_theta",))
+    assert len(df) == 2 * 2 and not df.failed.any()
+    for _, r in df.iterrows():
+
+        def f(value, r=r):
+            values = {**shock, "mass_scale": r.mass_scale, r["name"]: value}
+            return float(ipcjax.simulate("hnftsm", "shock", values=values, T=2.0).metrics.rms_theta)
+
+        h = 0.01  # s: 10 samples, so the difference sees the slope, not one step
+        fd = (f(shock[r["name"]] + h) - f(shock[r["name"]] - h)) / (2 * h)
+        assert abs(fd) > 1e-3  # a real slope, which the plain rectangle's autodiff calls 0
+        np.testing.assert_allclose(r.derivative, fd, rtol=0.1, err_msg=r["name"])
+
+
+def test_shock_force_values_are_the_rectangle_and_its_edges_integrate_to_a_shift():
+    from ipcjax.model.scenarios import shock_force
+
+    dt = 1e-3
+    t = jnp.arange(2000.0) * dt
+    f = jax.vmap(shock_force, in_axes=(None, None, None, 0, None))
+    exact = jnp.where((t >= 0.5) & (t < 0.8), 3.0, 0.0)
+    assert jnp.array_equal(f(3.0, 0.5, 0.3, t, dt), exact)
+    # Moving the onset by s moves force 3 s out of the held samples: d/d onset of the
+    # total impulse sum(d) dt is 0 (the shock keeps its length); d/d duration is 3 N.
+    impulse = lambda onset, dur: jnp.sum(f(3.0, onset, dur, t, dt)) * dt  # noqa: E731
+    d_onset, d_dur = jax.grad(impulse, argnums=(0, 1))(0.5, 0.3)
+    np.testing.assert_allclose(d_onset, 0.0, atol=1e-9)
+    np.testing.assert_allclose(d_dur, 3.0, rtol=1e-6)
+    # The impulse before t = 0.65 s loses 3 N s per second of later onset.
+    early = lambda onset: jnp.sum(jnp.where(t < 0.65, f(3.0, onset, 0.3, t, dt), 0.0)) * dt  # noqa: E731
+    np.testing.assert_allclose(jax.grad(early)(0.5), -3.0, rtol=1e-6)
+
+
 def test_the_simulator_model_is_the_sweep_engine():
     model = simulator_model(
         "elm-hnftsm", SweepDesign(axes=(Axis("theta0", values=(0.0,)),), T=0.5, first_seed=4)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from ipcjax._pytree import nonnegative, param, positive, pytree_dataclass
 from ipcjax.errors import BadInput
 
-__all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "initial_state"]
+__all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "shock_force", "initial_state"]
 
 
 @pytree_dataclass
@@ -69,11 +69,49 @@ def scenario(name: str, **overrides) -> Scenario:
     return dataclasses.replace(SCENARIOS[name], **overrides)
 
 
-def disturbance(sc: Scenario, t: jax.Array) -> jax.Array:
-    """Disturbance force ``d(t)``, N: the shock plus the sinusoid (SPEC §7)."""
-    in_shock = (t >= sc.shock_onset) & (t < sc.shock_onset + sc.shock_duration)
-    shock = jnp.where(in_shock, sc.shock_amplitude, 0.0)
+def disturbance(sc: Scenario, t: jax.Array, edge_width: jax.Array | float = 1e-3) -> jax.Array:
+    """Disturbance force ``d(t)``, N: the shock plus the sinusoid (SPEC §7).
+
+    ``edge_width`` (s) shapes only the derivative of the shock with respect to its onset
+    and duration (:func:`shock_force`); the rollout passes its sample time ``dt``.
+    """
+    shock = shock_force(sc.shock_amplitude, sc.shock_onset, sc.shock_duration, t, edge_width)
     return shock + sc.periodic_amplitude * jnp.sin(sc.periodic_frequency * t)
+
+
+@jax.custom_jvp
+def shock_force(amplitude, onset, duration, t, edge_width):
+    """The rectangular shock ``amplitude`` for ``onset <= t < onset + duration``, else 0 (N).
+
+    The value is the exact rectangle. Sampled at ``t = k dt`` and held (SPEC §2), it makes
+    every rollout piecewise constant in the onset and the duration, so their exact
+    derivative is zero almost everywhere, and a gradient search or a DGSM could not see
+    them. The derivative is therefore that of the rectangle with logistic edges of width
+    ``edge_width`` (``sigmoid((t - onset) / w) - sigmoid((t - onset - duration) / w)``):
+    summed over samples ``dt = w`` apart, it is the derivative of the response to a shock
+    that starts between two samples (a straight-through derivative). The values, and the
+    derivatives with respect to the amplitude and to every gain and plant parameter, are
+    those of the rectangle itself; ``t`` and ``edge_width`` get no derivative.
+    """
+    on = (t >= onset) & (t < onset + duration)
+    return jnp.where(on, amplitude, 0.0)
+
+
+@shock_force.defjvp
+def _shock_force_jvp(primals, tangents):
+    amplitude, onset, duration, t, w = primals
+    d_amplitude, d_onset, d_duration, _, _ = tangents
+    on = (t >= onset) & (t < onset + duration)
+    out = jnp.where(on, amplitude, 0.0)
+    rise = _logistic_density((t - onset) / w) / w  # d/d onset of the rising edge, negated
+    fall = _logistic_density((t - onset - duration) / w) / w
+    edges = (fall - rise) * d_onset + fall * d_duration
+    return out, jnp.where(on, d_amplitude, 0.0) + amplitude * edges
+
+
+def _logistic_density(z):
+    """``sigmoid'(z) = 1 / (4 cosh(z / 2)^2)``: 0, not NaN, far from the edge."""
+    return 0.25 / jnp.cosh(0.5 * z) ** 2
 
 
 def initial_state(sc: Scenario, dtype=None) -> jax.Array:

@@ -20,7 +20,10 @@ loop) at the ``A`` points, in each input's uniform coordinate ``z_i``, over the 
 that did not fail (a failure has no derivative). For inputs uniform on ``[a_i, b_i]``,
 ``S_Ti <= (b_i - a_i)^2 nu_i / (pi^2 V)`` (Sobol' and Kucherenko 2009) for a smooth ``f``;
 with failures inside the box ``f`` jumps at the failure boundary and the bound need not
-hold, which the result says.
+hold, which the result says. The shock's onset and duration act through the sample grid,
+so for them the gradient is the shock's straight-through derivative
+(:func:`ipcjax.model.scenarios.shock_force`): the slope over many samples, not the exact
+derivative of the sampled rollout (which is zero almost everywhere).
 """
 
 from __future__ import annotations

@@ -138,7 +138,7 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
         acc = fold_state(carry.acc, alive | (k == 0), t, x)
         u, ctrl, info = controller.step(gains, model, carry.controller, x, t)
         u = jnp.where(alive, u, 0.0)
-        d = disturbance(sc, t)
+        d = disturbance(sc, t, dt)
         d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
         acc = metrics_lib.add_control(acc, alive, u, d_hat - d, sur.eps_u)
 

@@ -119,7 +119,7 @@ def run_tuning(
             d = dataclasses.replace(design, gains={cfg.controller: values})
             folder = out / "heldout" / _slug(method) / name
             df = run_sweep(d, folder, quiet=True)
-            frames.append(df.assign(method=method, design=name))
+            frames.append(df.assign(method=method, design=name, horizon=design.T))
     heldout = pd.concat(frames, ignore_index=True)
     heldout.to_csv(out / "heldout_rollouts.csv", index=False)
     summary = summarize_heldout(heldout)
@@ -140,6 +140,7 @@ def summarize_heldout(df: pd.DataFrame) -> pd.DataFrame:
             "design": design,
             "rollouts": len(g),
             "failed": int(g.failed.sum()),
+            "horizon": float(g.horizon.iloc[0]) if "horizon" in g else np.nan,
         }
         row["failure_rate"] = row["failed"] / row["rollouts"]
         for m in ("rms_theta", "rms_x"):
@@ -155,8 +156,17 @@ def summarize_heldout(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _fmt(v, digits=4) -> str:
+def number_text(v, digits=4) -> str:
+    """A table cell: ``n/a`` where there is no value (every rollout of the row failed)."""
     return "n/a" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
+
+
+def settling_text(median: float, horizon: float, digits: int = 3) -> str:
+    """A censored settling median as table text: ``"> 10"`` where half or more of the
+    rollouts never settled within the ``horizon`` (s), or failed."""
+    if np.isnan(median):
+        return f"> {horizon:g}" if np.isfinite(horizon) else "not settled"
+    return f"{median:.{digits}g}"
 
 
 def report_markdown(r: TuningResult) -> str:
@@ -178,7 +188,7 @@ def report_markdown(r: TuningResult) -> str:
     ]
     for method, s in r.searches.items():
         lines.append(
-            f"| {method} | {_fmt(s.loss)} | {s.rollouts} | {s.seconds:.1f} | {s.skipped} |"
+            f"| {method} | {number_text(s.loss)} | {s.rollouts} | {s.seconds:.1f} | {s.skipped} |"
         )
     lines += [
         "",
@@ -194,10 +204,11 @@ def report_markdown(r: TuningResult) -> str:
     for _, s in r.summary.iterrows():
         lines.append(
             f"| {s.design} | {s.method} | {s.failed}/{s.rollouts} | "
-            f"{_fmt(s.rms_theta_median)} / {_fmt(s.rms_theta_p95)} | "
-            f"{_fmt(s.rms_x_median)} / {_fmt(s.rms_x_p95)} | "
-            f"{_fmt(s.settling_time_theta_median)} | {_fmt(s.control_energy_median)} | "
-            f"{_fmt(s.chattering_median)} |"
+            f"{number_text(s.rms_theta_median)} / {number_text(s.rms_theta_p95)} | "
+            f"{number_text(s.rms_x_median)} / {number_text(s.rms_x_p95)} | "
+            f"{settling_text(s.settling_time_theta_median, s.horizon, 4)} | "
+            f"{number_text(s.control_energy_median)} | "
+            f"{number_text(s.chattering_median)} |"
         )
     lines += [
         "",
@@ -208,7 +219,8 @@ def report_markdown(r: TuningResult) -> str:
     ]
     names = list(next(iter(r.gains.values())))
     for n in names:
-        lines.append(f"| {n} | " + " | ".join(_fmt(g[n], 5) for g in r.gains.values()) + " |")
+        cells = " | ".join(number_text(g[n], 5) for g in r.gains.values())
+        lines.append(f"| {n} | {cells} |")
     first = cfg.heldout[next(iter(cfg.heldout))].first_seed
     lines += [
         "",

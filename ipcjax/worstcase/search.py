@@ -52,7 +52,12 @@ __all__ = [
     "distinct",
 ]
 
-SEVERITIES = ("max_theta", "rms", "settling", "energy")
+SEVERITIES = {  # name -> what it measures, with its unit (figure labels)
+    "max_theta": "soft max |theta| + failure barrier, rad (fails near 1)",
+    "rms": "angle RMS, rad",
+    "settling": "settling surrogate of theta, s",
+    "energy": "control energy, N^2 s",
+}
 DISTINCT = 0.05  # points closer than this in every unit-cube coordinate are one point
 
 
