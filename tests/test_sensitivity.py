@@ -81,6 +81,23 @@ def test_sobol_pipeline_recovers_ishigami_within_its_bootstrap_intervals():
     assert fail.ST.max() > 0.1  # the failure region depends on the inputs
 
 
+def test_bootstrap_intervals_are_reproducible_and_leave_numpy_alone():
+    """SciPy's bootstrap draws from NumPy's global state; the same seed must give the same
+    intervals, and the caller's random stream must be where it was."""
+    run = lambda seed: sobol_analysis(  # noqa: E731
+        ISHIGAMI_INPUTS, ishigami_model, n=256, metrics=("y",), seed=seed, n_resamples=99
+    )[0]
+    np.random.seed(7)  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    expected_next = np.random.random()  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    np.random.seed(7)  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    a = run(3)
+    assert np.random.random() == expected_next  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    b = run(3)
+    cols = ["S1_low", "S1_high", "ST_low", "ST_high"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    assert not np.allclose(a[cols].to_numpy(), run(4)[cols].to_numpy())
+
+
 def test_saltelli_sample_follows_scipy_layout():
     A_, B_, AB = saltelli_sample(ISHIGAMI_INPUTS, 8, seed=0)
     assert A_.shape == (3, 8) and AB.shape == (3, 3, 8)

@@ -28,6 +28,7 @@ derivative of the sampled rollout (which is zero almost everywhere).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import warnings
@@ -83,6 +84,19 @@ def saltelli_sample(inputs: Sequence[Input], n: int, seed: int = 0):
 def _points(inputs, A, B, AB) -> pd.DataFrame:
     z = np.concatenate([A, B, np.moveaxis(AB, 0, 1).reshape(len(inputs), -1)], axis=1)
     return pd.DataFrame({i.name: i.from_z(z[k]) for k, i in enumerate(inputs)})
+
+
+@contextlib.contextmanager
+def _numpy_global_seed(seed: int):
+    """``SobolResult.bootstrap`` takes no generator and draws from NumPy's global state
+    (SciPy 1.17), so the intervals would change from call to call: seed that state for the
+    call, and give the caller's state back after it."""
+    saved = np.random.get_state()  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 (the state SciPy's bootstrap reads)
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002 (the state SciPy's bootstrap reads)
 
 
 def sobol_analysis(
@@ -150,8 +164,8 @@ def sobol_analysis(
             res = sobol_indices(
                 func={"f_A": f_A[None], "f_B": f_B[None], "f_AB": f_AB[:, None]}, n=n
             )
-            with warnings.catch_warnings():  # SciPy warns when BCa falls back; intervals stand
-                warnings.simplefilter("ignore")
+            with warnings.catch_warnings(), _numpy_global_seed(seed):
+                warnings.simplefilter("ignore")  # SciPy warns when BCa falls back; they stand
                 boot = res.bootstrap(confidence_level=confidence, n_resamples=n_resamples)
             s1, st = np.atleast_1d(res.first_order), np.atleast_1d(res.total_order)
             ci1 = boot.first_order.confidence_interval
