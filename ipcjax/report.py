@@ -27,7 +27,12 @@ __all__ = ["write_report", "summary_markdown"]
 _COLUMNS = ("rollout", "seed", "failed", "failure_time", "settling_time_theta", *SUMMARY_METRICS)
 
 
-def _fmt(v, digits=4):
+def number_text(v, digits: int = 4) -> str:
+    """A table cell: ``n/a`` where there is no value (NaN or None: every rollout it would
+    come from failed, or too few), a number to ``digits`` significant digits, anything
+    else as it is."""
+    if v is None:
+        return "n/a"
     if isinstance(v, float | np.floating):
         return "n/a" if np.isnan(v) else f"{v:.{digits}g}"
     return str(v)
@@ -100,11 +105,13 @@ def summary_markdown(summary, margins, design, n, keys) -> str:
     for _, r in summary.iterrows():
         lines.append(
             f"| {name(r)} | {r.n_rollouts} | {r.n_failed} | {r.failure_rate:.3f} "
-            f"[{r.failure_rate_lo:.3f}, {r.failure_rate_hi:.3f}] | {_fmt(r.rms_theta_median)} "
-            f"[{_fmt(r.rms_theta_median_ci_lo)}, {_fmt(r.rms_theta_median_ci_hi)}] | "
-            f"{_fmt(r.rms_theta_q25)} - {_fmt(r.rms_theta_q75)} | {_fmt(r.rms_x_median)} | "
-            f"{_fmt(r.control_energy_median)} | {_fmt(r.not_settled_fraction, 3)} | "
-            f"{_fmt(r.settling_time_theta_median)} |"
+            f"[{r.failure_rate_lo:.3f}, {r.failure_rate_hi:.3f}] | "
+            f"{number_text(r.rms_theta_median)} "
+            f"[{number_text(r.rms_theta_median_ci_lo)}, {number_text(r.rms_theta_median_ci_hi)}] | "
+            f"{number_text(r.rms_theta_q25)} - {number_text(r.rms_theta_q75)} | "
+            f"{number_text(r.rms_x_median)} | "
+            f"{number_text(r.control_energy_median)} | {number_text(r.not_settled_fraction, 3)} | "
+            f"{number_text(r.settling_time_theta_median)} |"
         )
     lines += [
         "",
@@ -120,7 +127,8 @@ def summary_markdown(summary, margins, design, n, keys) -> str:
         "|---|---|---|---|",
     ]
     for _, r in margins.iterrows():
-        lines.append(f"| {name(r)} | {r.axis} | {_fmt(r.margin)} | {_fmt(r.tested_max)} |")
+        margin, tested = number_text(r.margin), number_text(r.tested_max)
+        lines.append(f"| {name(r)} | {r.axis} | {margin} | {tested} |")
     return "\n".join(lines) + "\n"
 
 

@@ -24,10 +24,11 @@ from pathlib import Path
 
 from ipcjax.cli._common import Parser, positive_int
 from ipcjax.paper import TABLE3
+from ipcjax.report import number_text
 from ipcjax.sweep.design import Axis, SweepDesign
 from ipcjax.tuning.config import default_config, default_heldout
 from ipcjax.tuning.objective import Weights
-from ipcjax.tuning.run import number_text, run_tuning, settling_text
+from ipcjax.tuning.run import run_tuning, settling_text
 
 SCENARIOS = ("nominal", "uncertainty", "shock", "periodic")
 

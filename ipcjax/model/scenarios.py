@@ -93,15 +93,18 @@ def shock_force(amplitude, onset, duration, t, edge_width):
     derivatives with respect to the amplitude and to every gain and plant parameter, are
     those of the rectangle itself; ``t`` and ``edge_width`` get no derivative.
     """
-    on = (t >= onset) & (t < onset + duration)
-    return jnp.where(on, amplitude, 0.0)
+    return jnp.where(_in_shock(onset, duration, t), amplitude, 0.0)
+
+
+def _in_shock(onset, duration, t):
+    return (t >= onset) & (t < onset + duration)
 
 
 @shock_force.defjvp
 def _shock_force_jvp(primals, tangents):
     amplitude, onset, duration, t, w = primals
     d_amplitude, d_onset, d_duration, _, _ = tangents
-    on = (t >= onset) & (t < onset + duration)
+    on = _in_shock(onset, duration, t)
     out = jnp.where(on, amplitude, 0.0)
     rise = _logistic_density((t - onset) / w) / w  # d/d onset of the rising edge, negated
     fall = _logistic_density((t - onset - duration) / w) / w

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from ipcjax.gainsfile import write_gains
+from ipcjax.report import number_text
 from ipcjax.sweep.engine import run_sweep
 from ipcjax.sweep.stats import censored_median
 from ipcjax.tuning.config import TuneConfig
@@ -154,11 +155,6 @@ def summarize_heldout(df: pd.DataFrame) -> pd.DataFrame:
             row[f"{m}_median"] = float(np.median(v)) if v.size else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def number_text(v, digits=4) -> str:
-    """A table cell: ``n/a`` where there is no value (every rollout of the row failed)."""
-    return "n/a" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
 
 
 def settling_text(median: float, horizon: float, digits: int = 3) -> str:
