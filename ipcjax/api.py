@@ -19,7 +19,6 @@ from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
-from ipcjax.sim.batch import single_metrics
 from ipcjax.sim.loop import RolloutResult, rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 
@@ -49,6 +48,7 @@ def build(
     controller_knows_plant: bool = False,
     dtype: str = "float64",
     record: bool = False,
+    surrogates: bool = False,
     theta_fail: float = 1.0,
     x_fail: float = float("inf"),
     **overrides,
@@ -63,8 +63,8 @@ def build(
         plant: nominal plant (default Table 1).
         values: any named parameters, ``{"gains.k1": 12.0, "plant.L": 0.2}`` (see
             :mod:`ipcjax.space`), applied last.
-        integrator, substeps, disturbance_channel, controller_knows_plant, dtype, record:
-            structure, see :class:`SimConfig`.
+        integrator, substeps, disturbance_channel, controller_knows_plant, dtype, record,
+            surrogates: structure, see :class:`SimConfig`.
         theta_fail, x_fail: failure limits.
         **overrides: the controller's static options (``composition="paper"``,
             ``elm_law=...``, ``switching=...``, ``n_hidden=...``) and scenario fields or
@@ -94,6 +94,7 @@ def build(
         controller_knows_plant=controller_knows_plant,
         dtype=dtype,
         record=record,
+        surrogates=surrogates,
     )
     params = SimParams(
         gains=gains if gains is not None else spec.entry.gains(),
@@ -117,20 +118,17 @@ def simulate(
     """Run one rollout; ``seed`` draws the controller's random features (the ELM's,
     ``jax.random.key(seed)``). Keywords as :func:`build`.
 
-    With ``record=True`` the trajectory comes from the scalar program, whose numbers can
-    differ from the returned metrics' in the last bits (see :mod:`ipcjax.sim.batch`).
+    With ``record=True`` the trajectory comes with it (the same program computes both).
     """
     config, params = build(controller, scenario, **kwargs)
     return evaluate(config, params, jax.random.key(seed))
 
 
 def evaluate(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
-    """One rollout of a built configuration, its metrics computed exactly as a sweep's
-    (and its trajectory too if ``config.record``). A start outside the failure limits is
-    refused (:func:`~ipcjax.sim.params.check_initial_state`)."""
+    """One rollout of a built configuration: the scalar program, compiled once per
+    ``config`` (no padded lane block), with its trajectory if ``config.record``. A start
+    outside the failure limits is refused (:func:`~ipcjax.sim.params.check_initial_state`).
+    Its metrics agree with the same rollout's row in a sweep to rounding (see
+    :mod:`ipcjax.sim.batch`)."""
     check_initial_state(params)
-    # The metrics are computed as a sweep computes them (lane blocks, ipcjax.sim.batch), so
-    # a single rollout and the same rollout inside a sweep agree to the last bit.
-    metrics = single_metrics(dataclasses.replace(config, record=False), params, key)
-    trajectory = jit_rollout(config, params, key).trajectory if config.record else None
-    return RolloutResult(metrics, trajectory)
+    return jit_rollout(config, params, key)

@@ -22,8 +22,9 @@ def run(description: str, name: str, make_design, argv=None) -> int:
     parser.add_argument(
         "--chunk-size",
         type=positive_int,
-        default=1024,
-        help="rollouts per chunk: the unit of writing, and all an interruption can lose",
+        default=None,
+        help="rollouts per chunk: the unit of writing, and all an interruption can lose "
+        "(default: devices x lane width, 2048 on two CPU cores)",
     )
     parser.add_argument(
         "--resume", action="store_true", help="continue an interrupted run: keep finished chunks"

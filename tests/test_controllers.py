@@ -94,7 +94,7 @@ def test_elm_hidden_layer_matches_numpy_transcription():
     gamma, alpha = np.asarray(st.gamma), np.asarray(st.alpha)
     rng = np.random.default_rng(4)
     for x in rng.uniform(-1, 1, (8, 4)):
-        ref = 1.0 / (1.0 + np.exp(-(gamma @ x + alpha)))  # eq. (35)
+        ref = 1.0 / (1.0 + np.exp(-(gamma.T @ x + alpha)))  # eq. (35); stored (4, N)
         np.testing.assert_allclose(elm.hidden(st, jnp.asarray(x)), ref, rtol=1e-14)
         beta = rng.normal(size=20)
         np.testing.assert_allclose(
@@ -107,7 +107,7 @@ def test_elm_hidden_layer_matches_numpy_transcription():
 def test_elm_features_drawn_from_key_in_spec_ranges():
     s1 = elm.init(jax.random.key(0), 20)
     s2 = elm.init(jax.random.key(1), 20)
-    assert s1.gamma.shape == (20, 4) and s1.alpha.shape == (20,)
+    assert s1.gamma.shape == (4, 20) and s1.alpha.shape == (20,)  # input-major
     assert np.all(np.abs(s1.gamma) <= 1) and np.all((s1.alpha >= 0) & (s1.alpha <= 1))
     assert np.all(s1.beta == 0)
     assert not np.allclose(s1.gamma, s2.gamma)

@@ -11,7 +11,7 @@ import ipcjax
 from ipcjax import build, jit_rollout, rollout, space
 from ipcjax.control import entry
 from ipcjax.model import FAILURE_REASONS, PlantParams
-from ipcjax.sim import batch_metrics, metrics, single_metrics
+from ipcjax.sim import batch_metrics, metrics
 
 
 def _short(controller="elm-hnftsm", scenario="nominal", T=2.0, **kw):
@@ -32,6 +32,12 @@ def _assert_same(a, b, index=None):
         np.testing.assert_array_equal(x, np.asarray(y), err_msg=name)
 
 
+def _alone(config, params, key):
+    """One rollout through the batch path (a batch of one, padded to a lane block)."""
+    one = batch_metrics(config, *jax.tree.map(lambda x: jnp.asarray(x)[None], (params, key)))
+    return jax.tree.map(lambda x: x[0], one)
+
+
 def _m(controller, scenario, **kw):
     return metrics.to_dict(ipcjax.simulate(controller, scenario, **kw).metrics)
 
@@ -40,13 +46,14 @@ SCALES = jnp.array([0.5, 1.0, 2.5, 4.0, 0.3, 3.0, 1.5, 2.0, 0.8, 1.2, 3.5])
 
 
 def test_a_rollouts_numbers_do_not_depend_on_its_batch():
-    """ipcjax.sim.batch: the same rollout alone and in a batch of 11, bit for bit."""
+    """ipcjax.sim.batch: the same rollout in a batch of one and in a batch of 11, bit for
+    bit (the lane block makes a row independent of its batch)."""
     config, params = _short(T=1.0)
     keys = jax.random.split(jax.random.key(0), len(SCALES))
     batch = batch_metrics(config, _mass_batch(params, SCALES), keys)
     for i in range(len(SCALES)):
         p = jax.tree.map(lambda x, i=i: x[i], _mass_batch(params, SCALES))
-        _assert_same(batch, single_metrics(config, p, keys[i]), i)
+        _assert_same(batch, _alone(config, p, keys[i]), i)
 
 
 @pytest.mark.parametrize("controller", ["hnftsm", "elm-hnftsm", "lqr"])
@@ -79,19 +86,22 @@ def test_same_seed_same_numbers_other_seed_other_numbers():
     assert float(a.rms_theta) != float(c.rms_theta)
 
 
-# Documented float32 tolerances (README "Precision"): without the ELM the RMS, peak and
-# energy metrics agree to 1e-4 relative; the ELM's adaptation amplifies rounding inside the
-# boundary layer, so with it they agree to 2e-2.
+# Documented float32 tolerances (README "Precision"), measured over the full 10 s horizon in
+# all four scenarios: without the ELM the RMS and energy metrics agree to 2e-5 relative
+# (1e-4 stated); the ELM's adaptation amplifies rounding inside the boundary layer, so with
+# it they agree to 1.4e-2 (2e-2 stated). Failure flags agree everywhere.
 FLOAT32_RTOL = {"hnftsm": 1e-4, "lqr": 1e-4, "elm-hnftsm": 2e-2}
 
 
+@pytest.mark.parametrize("scenario", ["nominal", "uncertainty", "shock", "periodic"])
 @pytest.mark.parametrize("controller", sorted(FLOAT32_RTOL))
-def test_float32_agrees_with_float64(controller):
-    c64, params = _short(controller)
-    c32, _ = _short(controller, dtype="float32")
+def test_float32_agrees_with_float64_over_10_s(controller, scenario):
+    c64, params = build(controller, scenario, T=10.0)
+    c32, _ = build(controller, scenario, T=10.0, dtype="float32")
     m64 = jit_rollout(c64, params, jax.random.key(0)).metrics
     m32 = jit_rollout(c32, params, jax.random.key(0)).metrics
     assert m32.rms_theta.dtype == jnp.float32
+    assert bool(m32.failed) == bool(m64.failed)
     for name in ("rms_x", "rms_theta", "control_energy"):
         np.testing.assert_allclose(
             getattr(m32, name), getattr(m64, name), rtol=FLOAT32_RTOL[controller], err_msg=name
@@ -104,7 +114,7 @@ def test_failure_is_flagged_with_time_and_neighbours_unaffected():
     batch_params = space.set(_batch(params, 3), "shock_amplitude", amplitudes)
     keys = jnp.stack([jax.random.key(0)] * 3)
     batch = batch_metrics(config, batch_params, keys)
-    single = single_metrics(config, space.set(params, "shock_amplitude", 1.0), jax.random.key(0))
+    single = _alone(config, space.set(params, "shock_amplitude", 1.0), jax.random.key(0))
     assert list(np.asarray(batch.failed)) == [False, True, False]
     t_fail = float(batch.failure_time[1])
     assert 1.0 < t_fail < 1.5
@@ -225,6 +235,7 @@ def test_smooth_surrogates_equal_their_definitions_on_the_recorded_trajectory():
         shock_duration=0.3,
         shock_amplitude=4.0,
         theta0=0.1,
+        surrogates=True,
     )
     m = jit_rollout(config, params, jax.random.key(0)).metrics
     tr = jit_rollout(
@@ -246,6 +257,19 @@ def test_smooth_surrogates_equal_their_definitions_on_the_recorded_trajectory():
     np.testing.assert_allclose(
         m.settling_surrogate_theta, np.sum(t * theta**2) / np.sum(theta**2), rtol=1e-12
     )
+
+
+def test_surrogates_are_computed_only_when_asked_and_change_nothing_else():
+    config, params = _short("elm-hnftsm", "shock", T=1.0, shock_onset=0.3)
+    plain = jit_rollout(config, params, jax.random.key(0)).metrics
+    asked = jit_rollout(
+        dataclasses.replace(config, surrogates=True), params, jax.random.key(0)
+    ).metrics
+    for name in metrics.SURROGATE_NAMES:
+        assert np.isnan(getattr(plain, name)) and np.isfinite(getattr(asked, name)), name
+    for name in metrics.SPEC_METRIC_NAMES:
+        a, b = np.asarray(getattr(plain, name)), np.asarray(getattr(asked, name))
+        np.testing.assert_allclose(a, b, rtol=1e-12, err_msg=name)
 
 
 def test_settling_time_is_censored_when_outside_at_the_end():

@@ -359,18 +359,19 @@ def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):
             ).metrics
         )
         for name in ("rms_x", "rms_theta", "control_energy", "max_abs_u"):
-            assert row[name] == single[name], name
+            np.testing.assert_allclose(row[name], single[name], rtol=1e-9, err_msg=name)
     assert df.groupby("plant.L").rms_theta.median().nunique() == 2  # the axis matters
 
 
-def test_one_lane_width_everywhere_keeps_long_sliding_mode_rows_equal_to_simulate():
-    """Widths may differ in the last bits (grown by sliding mode into visible ones over a
-    long horizon), so simulate(), batches and sweeps share the platform's width: over a
-    10 s shock horizon every sweep row still equals its single rollout bit for bit."""
+def test_sweep_rows_agree_with_simulate_over_a_long_sliding_mode_horizon():
+    """A sweep runs lane blocks, ``simulate`` the scalar program (no padded block): over a
+    10 s shock horizon, where sliding mode grows rounding differences, every row agrees
+    with its single rollout to 1e-9 (measured: 1e-13), with the same failure flag, and the
+    same settling and failure times."""
     from ipcjax.sim.batch import default_lanes
     from ipcjax.sweep.engine import SWEEP_LANES, evaluate
 
-    assert default_lanes("cpu") == SWEEP_LANES["cpu"] == 128
+    assert default_lanes("cpu") == SWEEP_LANES["cpu"]
     d = SweepDesign(
         axes=(Axis("mass_scale", values=(0.4, 2.7)),),
         controllers=("elm-hnftsm", "hsmc"),
@@ -385,8 +386,12 @@ def test_one_lane_width_everywhere_keeps_long_sliding_mode_rows_equal_to_simulat
                 row.controller, "shock", seed=int(row.seed), T=10.0, mass_scale=row.mass_scale
             ).metrics
         )
+        assert bool(row.failed) == single["failed"]
         for name in ("rms_x", "rms_theta", "control_energy", "chattering", "max_abs_u"):
-            assert row[name] == single[name], (row.controller, name)
+            np.testing.assert_allclose(row[name], single[name], rtol=1e-9, err_msg=name)
+        for name in ("settling_time_x", "settling_time_theta", "failure_time"):
+            expected = np.nan if single[name] is None else single[name]
+            np.testing.assert_allclose(row[name], expected, atol=1e-3, err_msg=name)
 
 
 def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path):

@@ -40,8 +40,9 @@ def add_parsers(sub) -> None:
     p.add_argument(
         "--chunk-size",
         type=positive_int,
-        default=1024,
-        help="rollouts per chunk: the unit of writing, and all an interruption can lose",
+        default=None,
+        help="rollouts per chunk: the unit of writing, and all an interruption can lose "
+        "(default: devices x lane width, 2048 on two CPU cores)",
     )
     p.add_argument(
         "--devices",
@@ -140,7 +141,8 @@ def _estimate(n_rollouts: int, n_steps: int, devices) -> str:
 
 def _resume_command(args, out: Path) -> str:
     words = ["ipcjax", "sweep", args.config, "--out", str(out), "--resume"]
-    words += ["--chunk-size", str(args.chunk_size)]
+    if args.chunk_size:
+        words += ["--chunk-size", str(args.chunk_size)]
     if args.devices:
         words += ["--devices", str(args.devices)]
     return shlex.join(words)

@@ -22,7 +22,7 @@ __all__ = ["ElmState", "init", "hidden", "estimate", "update"]
 class ElmState(NamedTuple):
     """The network: random fixed features and adapted output weights."""
 
-    gamma: jax.Array  # shape=(N, 4): input weights, U[-1, 1], fixed
+    gamma: jax.Array  # shape=(4, N): input weights, U[-1, 1], fixed; row q weighs input q
     alpha: jax.Array  # shape=(N,): biases, U[0, 1], fixed
     beta: jax.Array  # shape=(N,): output weights beta_hat, start at 0, adapted
 
@@ -33,12 +33,20 @@ def init(key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None) -> E
     k_gamma, k_alpha = jax.random.split(key)
     gamma = jax.random.uniform(k_gamma, (n_hidden, n_inputs), dtype, -1.0, 1.0)
     alpha = jax.random.uniform(k_alpha, (n_hidden,), dtype, 0.0, 1.0)
-    return ElmState(gamma, alpha, jnp.zeros(n_hidden, dtype))
+    # stored input-major: under vmap each input's N weights are contiguous per rollout
+    return ElmState(gamma.T, alpha, jnp.zeros(n_hidden, dtype))
 
 
 def hidden(state: ElmState, x: jax.Array) -> jax.Array:
-    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``."""
-    return jax.nn.sigmoid(ordered_sum(state.gamma * x) + state.alpha)
+    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``.
+
+    The sigmoid is evaluated as ``(1 + tanh(z/2)) / 2``, the same function to a few ulp:
+    XLA vectorises ``tanh``, while its ``logistic`` costs about three times as much here.
+    """
+    z = state.alpha
+    for q in range(state.gamma.shape[0]):  # left to right, as ordered_sum: batch-independent
+        z = z + state.gamma[q] * x[q]
+    return 0.5 + 0.5 * jnp.tanh(0.5 * z)
 
 
 def estimate(state: ElmState, H: jax.Array) -> jax.Array:

@@ -10,12 +10,21 @@ Convention (both functions): values are exact everywhere; the derivative with re
 ``a`` is exact for ``|a| >= floor`` and uses ``|a| = floor`` below it, with
 ``floor = eps(dtype)**2`` (about 5e-32 in float64, 1e-14 in float32), so it stays finite;
 the derivative with respect to ``p`` is exact and equals its limit, ``0``, at ``a = 0``.
+
+Evaluation: ``|a|^p = exp(p log|a|)``, with the vectorised ``log`` of
+:mod:`ipcjax._elementary`. A surface raises the same error to several exponents
+(``e^[Lambda]`` and ``|e|^(Lambda-1)``, ``edot^[zeta]`` and ``edot^[2-zeta]``), and XLA
+computes the shared ``log|a|`` once; ``pow`` would take about five times as long per
+call. The result agrees with ``pow`` to about ``|p log|a|| eps`` relative (a few ulp
+here).
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from ipcjax._elementary import log
 
 __all__ = ["abs_power", "signed_power"]
 
@@ -24,10 +33,19 @@ def _floor(a: jax.Array) -> jax.Array:
     return jnp.asarray(jnp.finfo(a.dtype).eps ** 2, a.dtype)
 
 
-def _abs_power_value(a: jax.Array, p: jax.Array) -> jax.Array:
+def _log_abs(a: jax.Array) -> jax.Array:
+    """``log|a|``, and ``0`` at ``a = 0`` (where only the limit of the power is used)."""
     mag = jnp.abs(a)
-    safe = jnp.where(mag > 0, mag, 1.0)
-    return jnp.where(mag > 0, safe**p, 0.0)
+    return log(jnp.where(mag > 0, mag, 1.0))
+
+
+def _abs_power_value(a: jax.Array, p: jax.Array) -> jax.Array:
+    return jnp.where(a != 0, jnp.exp(p * _log_abs(a)), 0.0)
+
+
+def _clamped_power(a: jax.Array, q: jax.Array) -> jax.Array:
+    """``max(|a|, floor)^q``: the derivative's power, finite at ``a = 0``."""
+    return jnp.exp(q * log(jnp.maximum(jnp.abs(a), _floor(a))))
 
 
 def _promote(a, p):
@@ -46,29 +64,25 @@ def _abs_power(a, p):
 def _abs_power_jvp(primals, tangents):
     a, p = primals
     da, dp = tangents
-    mag = jnp.abs(a)
     value = _abs_power_value(a, p)
-    clamped = jnp.maximum(mag, _floor(a))
-    d_da = p * clamped ** (p - 1.0) * jnp.sign(a)
-    d_dp = value * jnp.log(jnp.where(mag > 0, mag, 1.0))
+    d_da = p * _clamped_power(a, p - 1.0) * jnp.sign(a)
+    d_dp = value * _log_abs(a)
     return value, d_da * da + d_dp * dp
 
 
 @jax.custom_jvp
 def _signed_power(a, p):
-    return jnp.sign(a) * _abs_power_value(a, p)
+    return jnp.copysign(_abs_power_value(a, p), a)
 
 
 @_signed_power.defjvp
 def _signed_power_jvp(primals, tangents):
     a, p = primals
     da, dp = tangents
-    mag = jnp.abs(a)
     absval = _abs_power_value(a, p)
-    clamped = jnp.maximum(mag, _floor(a))
-    d_da = p * clamped ** (p - 1.0)
-    d_dp = jnp.sign(a) * absval * jnp.log(jnp.where(mag > 0, mag, 1.0))
-    return jnp.sign(a) * absval, d_da * da + d_dp * dp
+    d_da = p * _clamped_power(a, p - 1.0)
+    value = jnp.copysign(absval, a)
+    return value, d_da * da + value * _log_abs(a) * dp
 
 
 def abs_power(a, p) -> jax.Array:

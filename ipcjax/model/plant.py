@@ -14,6 +14,7 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ipcjax._elementary import sincos
 from ipcjax._pytree import param, positive, pytree_dataclass
 
 __all__ = [
@@ -76,11 +77,14 @@ def affine_terms(params: PlantParams, state: jax.Array) -> AffineTerms:
     """
     m, M, L, g = params.m, params.M, params.L, params.g
     theta, thetadot = state[2], state[3]
-    s, c = jnp.sin(theta), jnp.cos(theta)
-    D = M + m * s**2  # determinant of the mass matrix of eq. (4), divided by m L^2
-    f1 = (m * L * thetadot**2 * s - m * g * s * c) / D
-    f2 = ((M + m) * g * s - m * L * thetadot**2 * s * c) / (L * D)
-    return AffineTerms(f1=f1, g1=1.0 / D, f2=f2, g2=-c / (L * D))
+    s, c = sincos(theta)  # one shared range reduction, vectorised (ipcjax._elementary)
+    # D: determinant of the mass matrix of eq. (4), divided by m L^2; one division by it
+    inv_D = 1.0 / (M + m * s**2)
+    inv_LD = inv_D / L
+    centripetal = m * L * thetadot**2 * s
+    f1 = (centripetal - m * g * s * c) * inv_D
+    f2 = ((M + m) * g * s - centripetal * c) * inv_LD
+    return AffineTerms(f1=f1, g1=inv_D, f2=f2, g2=-c * inv_LD)
 
 
 def accelerations(

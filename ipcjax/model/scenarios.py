@@ -13,6 +13,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from ipcjax._elementary import sincos
 from ipcjax._pytree import nonnegative, param, positive, pytree_dataclass
 from ipcjax.errors import BadInput
 
@@ -76,7 +77,7 @@ def disturbance(sc: Scenario, t: jax.Array, edge_width: jax.Array | float = 1e-3
     and duration (:func:`shock_force`); the rollout passes its sample time ``dt``.
     """
     shock = shock_force(sc.shock_amplitude, sc.shock_onset, sc.shock_duration, t, edge_width)
-    return shock + sc.periodic_amplitude * jnp.sin(sc.periodic_frequency * t)
+    return shock + sc.periodic_amplitude * sincos(sc.periodic_frequency * t)[0]
 
 
 @jax.custom_jvp

@@ -292,7 +292,9 @@ def simulator_gradients(
         table = rollout_table(design)
         params = params_for_rows(design, spec, table)
         keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
-        config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt))
+        config = SimConfig(
+            controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True
+        )
         f = metric_function(config, [i.name for i in inputs], metrics)
         logs = jnp.asarray([i.log for i in inputs])
 

@@ -89,7 +89,7 @@ def local_sensitivities(
     params = params_for_rows(design, spec, table)
     keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
     v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
-    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt))
+    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True)
     f = metric_function(config, names, metrics)
     jac = jax.jit(jax.vmap(jax.jacfwd(lambda v, p, k: f(v, p, k)[0])))
     val = jax.jit(jax.vmap(f))

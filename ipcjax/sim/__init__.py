@@ -1,7 +1,7 @@
 """Simulation: the closed-loop rollout (SPEC §2), its online metrics (§8) and batches in
 fixed-width lane blocks."""
 
-from ipcjax.sim.batch import batch_metrics, single_metrics
+from ipcjax.sim.batch import batch_metrics
 from ipcjax.sim.loop import RolloutResult, Trajectory, rollout
 from ipcjax.sim.metrics import METRIC_NAMES, Metrics
 from ipcjax.sim.params import Settling, SimConfig, SimParams, n_steps_for
@@ -17,5 +17,4 @@ __all__ = [
     "batch_metrics",
     "n_steps_for",
     "rollout",
-    "single_metrics",
 ]

@@ -4,22 +4,29 @@ XLA compiles a ``vmap`` differently for different batch sizes (vector width, rem
 loops, fused multiply-adds), and a sliding-mode loop amplifies a last-bit difference into a
 visible one. So every batch is cut into blocks of exactly ``lanes`` rollouts (the last one
 padded with copies of the final rollout, discarded afterwards) and ``lax.map`` runs one
-compiled ``vmap`` of width ``lanes`` over the blocks. A rollout's metrics then depend only
-on its own parameters and key -- not on the chunk it was in, its position there, or the
-device it ran on -- for a given ``lanes`` (tests check chunk sizes 1, 7, 64 and 1 or 2
-devices). Different widths can differ in the last bits, which a sliding-mode loop can
-grow, so everything -- a single rollout, a batch, a sweep -- runs at one width per
-platform (:data:`LANES`: 128 on CPU, 4 096 on a GPU): a single rollout then equals its
-row in any sweep bit for bit.
+compiled block program of width ``lanes`` over the blocks. A rollout's metrics then depend
+only on its own parameters and key -- not on the chunk it was in, its position there, or
+the device it ran on -- for a given ``lanes`` (tests check chunk sizes 1, 7, 64 and 1 or 2
+devices). One width per platform (:data:`LANES`) serves every batch and sweep.
+
+A block steps its lanes together (:func:`ipcjax.sim.loop.step` under ``vmap``) in a
+``lax.while_loop`` that ends at the horizon or as soon as every lane has failed (a failed
+rollout's numbers no longer change, SPEC §2). The block program is forward-only; gradients
+go through :func:`ipcjax.sim.loop.rollout`. A single rollout (``ipcjax.simulate``) runs
+that scalar program, width 1, with no padding: its numbers agree with its row in a batch
+to rounding (the two are compiled differently), within the tolerances stated in
+``tests/test_simulate.py``.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
 
 from ipcjax.errors import BadInput
-from ipcjax.sim.loop import rollout
+from ipcjax.sim import loop
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams
 
@@ -28,19 +35,23 @@ __all__ = [
     "default_lanes",
     "batch_size",
     "pad_to_lanes",
+    "block_metrics",
     "metrics_in_lanes",
     "batch_metrics",
-    "single_metrics",
 ]
 
-# Lane-block width per platform: wide enough to amortise the scan's per-step overhead (on
-# 2 CPU cores 128 lanes run 3x faster than 8), a few thousand to fill a GPU.
-LANES = {"cpu": 128, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
+# Lane-block width per platform. On a CPU a step is about 80 small XLA kernels, each with a
+# fixed dispatch cost, so wide blocks pay: 1 024 lanes run 1.3-1.6x faster than 128 on the
+# 2-core CI machine (docs/performance.md). A few thousand fill a GPU.
+LANES = {"cpu": 1024, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
+
+
+_INIT_GROUP = 128
 
 
 def default_lanes(platform: str | None = None) -> int:
     """The lane width of ``platform`` (default: JAX's default backend)."""
-    return LANES.get(platform or jax.default_backend(), 128)
+    return LANES.get(platform or jax.default_backend(), 1024)
 
 
 def batch_size(tree) -> int:
@@ -56,6 +67,34 @@ def pad_to_lanes(tree, lanes: int):
     return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree)
 
 
+def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:
+    """Metrics of one block of rollouts stepped together (traceable, forward only).
+
+    Args:
+        config: static structure (``record`` must be off).
+        params: every leaf with a leading batch axis ``B``.
+        keys: PRNG keys, shape ``(B,)``.
+    """
+    n = config.n_steps
+    params = jax.vmap(functools.partial(loop.cast, config))(params)
+    # Initial carries in groups of 128: a controller's init may call LAPACK (the LQR gain),
+    # and batched LAPACK calls of 512 or more per device deadlock XLA:CPU when two host
+    # devices run them at once (jax 0.10.2); 128 is the width that always ran.
+    carry = jax.lax.map(
+        lambda pk: loop.init(config, *pk), (params, keys), batch_size=min(_INIT_GROUP, len(keys))
+    )
+
+    def running(c: loop.Carry):
+        k = c.k[0]  # every lane is at the same sample
+        return (k < n) & ((k == 0) | ~jnp.all(c.failed))
+
+    def advance(c: loop.Carry):
+        return jax.vmap(lambda p, ci: loop.step(config, p, ci)[0])(params, c)
+
+    carry = jax.lax.while_loop(running, advance, carry)
+    return jax.vmap(functools.partial(loop.finish, config))(params, carry)
+
+
 def metrics_in_lanes(
     config: SimConfig, params: SimParams, keys: jax.Array, lanes: int | None = None
 ) -> Metrics:
@@ -69,14 +108,9 @@ def metrics_in_lanes(
     if config.record:
         raise BadInput("record = True: batches return metrics only (memory flat in T)")
     lanes = default_lanes() if lanes is None else lanes
-
-    def block(args):
-        p, k = args
-        return jax.vmap(lambda pi, ki: rollout(config, pi, ki).metrics)(p, k)
-
     n = keys.shape[0]
     blocks = jax.tree.map(lambda x: x.reshape(n // lanes, lanes, *x.shape[1:]), (params, keys))
-    out = jax.lax.map(block, blocks)
+    out = jax.lax.map(lambda b: block_metrics(config, *b), blocks)
     return jax.tree.map(lambda x: x.reshape(n, *x.shape[2:]), out)
 
 
@@ -93,11 +127,3 @@ def batch_metrics(
     padded_params, padded_keys = pad_to_lanes((params, keys), lanes)
     out = _jit_metrics_in_lanes(config, padded_params, padded_keys, lanes)
     return jax.tree.map(lambda x: x[:n], out)
-
-
-def single_metrics(
-    config: SimConfig, params: SimParams, key: jax.Array, lanes: int | None = None
-) -> Metrics:
-    """Metrics of one rollout, computed exactly as a sweep computes it."""
-    batched = jax.tree.map(lambda x: jnp.asarray(x)[None], (params, key))
-    return jax.tree.map(lambda x: x[0], batch_metrics(config, *batched, lanes))

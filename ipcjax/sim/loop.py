@@ -1,4 +1,4 @@
-"""The closed loop: one ``lax.scan`` over control samples (SPEC §2).
+"""The closed loop over control samples (SPEC §2): ``init`` / ``step`` / ``finish``.
 
 Per sample ``k`` (time ``t_k = k dt``):
 
@@ -13,6 +13,10 @@ Per sample ``k`` (time ``t_k = k dt``):
    nothing non-finite spreads through a batch.
 
 The controller's state rides in the carry untouched by anything but its own ``step``.
+After a failure a step changes nothing but the sample index, so a batch may stop as soon
+as every rollout in it has failed (:mod:`ipcjax.sim.batch` does). :func:`rollout` runs
+the samples in one ``lax.scan`` (differentiable); the smooth surrogate metrics are
+accumulated only when ``config.surrogates`` asks for them.
 Precision: importing :mod:`ipcjax` turns on ``jax_enable_x64`` (float64 by default);
 ``SimConfig(dtype="float32")`` casts every parameter and runs the loop in float32.
 """
@@ -32,7 +36,18 @@ from ipcjax.model.scenarios import disturbance, initial_state
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.params import SimConfig, SimParams
 
-__all__ = ["Trajectory", "RolloutResult", "rollout", "true_plant", "controller_model"]
+__all__ = [
+    "Trajectory",
+    "RolloutResult",
+    "Carry",
+    "cast",
+    "init",
+    "step",
+    "finish",
+    "rollout",
+    "true_plant",
+    "controller_model",
+]
 
 
 class Trajectory(NamedTuple):
@@ -58,7 +73,9 @@ class RolloutResult(NamedTuple):
     trajectory: Trajectory | None
 
 
-class _Carry(NamedTuple):
+class Carry(NamedTuple):
+    """The scan carry of one rollout, read by field name."""
+
     state: jax.Array  # shape=(4,)
     controller: Any  # the controller's own state
     acc: metrics_lib.Accumulator
@@ -82,8 +99,115 @@ def controller_model(config: SimConfig, params: SimParams) -> Model:
     return Model(plant=plant, dt=params.dt, reference=reference)
 
 
+def cast(config: SimConfig, params: SimParams) -> SimParams:
+    """Every parameter in the rollout's precision (``config.dtype``)."""
+    dtype = jnp.dtype(config.dtype)
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
+
+
+def init(config: SimConfig, params: SimParams, key: jax.Array) -> Carry:
+    """The carry at ``t = 0`` (``params`` already :func:`cast`)."""
+    dtype = jnp.dtype(config.dtype)
+    controller = make(config.controller)
+    x0 = initial_state(params.scenario, dtype)
+    failed0, reason0 = failure(x0, params.limits)
+    return Carry(
+        state=jnp.where(jnp.isfinite(x0), x0, 0.0),
+        controller=controller.init(params.gains, controller_model(config, params), key),
+        acc=metrics_lib.init(dtype),
+        failed=failed0,
+        failure_time=jnp.zeros((), dtype),
+        failure_reason=reason0,
+        k=jnp.zeros((), jnp.int_),
+    )
+
+
+def _fold_state(config: SimConfig, params: SimParams, acc, alive, t, x):
+    bands = params.settling
+    surrogate = params.surrogate if config.surrogates else None
+    return metrics_lib.add_state(
+        acc,
+        alive,
+        t,
+        x[0] - params.scenario.x_ref,
+        x[2],
+        bands.band_x,
+        bands.band_theta,
+        surrogate,
+        params.dt,
+        params.limits.theta_fail,
+    )
+
+
+def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Trajectory | None]:
+    """One control sample (the contract at the top of this module); the recorded sample
+    too when ``config.record``."""
+    controller = make(config.controller)
+    sc, dt = params.scenario, params.dt
+    k = carry.k
+    t = k.astype(dt.dtype) * dt
+    alive = ~carry.failed
+    x = carry.state
+    # x_0 always counts: a rollout that fails at t = 0 reports the state it had
+    acc = _fold_state(config, params, carry.acc, alive | (k == 0), t, x)
+    u, ctrl, info = controller.step(
+        params.gains, controller_model(config, params), carry.controller, x, t
+    )
+    u = jnp.where(alive, u, 0.0)
+    d = disturbance(sc, t, dt)
+    d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
+    eps_u = params.surrogate.eps_u if config.surrogates else None
+    acc = metrics_lib.add_control(acc, alive, u, d_hat - d, eps_u)
+
+    candidate = integrate(
+        true_plant(params),
+        x,
+        u,
+        d,
+        dt,
+        method=config.integrator,
+        substeps=config.substeps,
+        channel=config.disturbance_channel,
+    )
+    bad, reason = failure(candidate, params.limits)
+    fails_now = alive & bad
+    keep = carry.failed | fails_now
+    new = Carry(
+        state=jnp.where(keep, x, candidate),
+        controller=jax.tree.map(lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl),
+        acc=acc,
+        failed=keep,
+        failure_time=jnp.where(fails_now, t + dt, carry.failure_time),
+        failure_reason=jnp.where(fails_now, reason, carry.failure_reason),
+        k=k + 1,
+    )
+    return new, (Trajectory(t, x, u, d, info) if config.record else None)
+
+
+def finish(config: SimConfig, params: SimParams, carry: Carry) -> metrics_lib.Metrics:
+    """The metrics of a finished rollout: the state at ``T`` folded in, SPEC §8."""
+    dt = params.dt
+    t_end = jnp.asarray(config.n_steps, dt.dtype) * dt
+    acc = _fold_state(config, params, carry.acc, ~carry.failed, t_end, carry.state)
+    return metrics_lib.finalize(
+        acc,
+        dt,
+        carry.failed,
+        carry.failure_time,
+        carry.failure_reason,
+        make(config.controller).estimates_disturbance,
+        params.surrogate.beta_theta,
+        surrogates=config.surrogates,
+    )
+
+
 def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
     """Simulate one closed-loop rollout and return its SPEC §8 metrics.
+
+    A ``lax.scan`` over the ``config.n_steps`` samples: differentiable in forward and
+    reverse mode (``config.checkpoint`` rematerialises each sample in the backward pass).
+    Batches run :func:`init` / :func:`step` / :func:`finish` in lane blocks instead
+    (:mod:`ipcjax.sim.batch`), with the same numbers to rounding.
 
     Args:
         config: static structure.
@@ -94,92 +218,12 @@ def rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
     Returns:
         :class:`RolloutResult`; ``trajectory`` is ``None`` unless ``config.record``.
     """
-    dtype = jnp.dtype(config.dtype)
-    params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
-    controller = make(config.controller)
-    sc, dt = params.scenario, params.dt
-    plant = true_plant(params)
-    model = controller_model(config, params)
-    gains = params.gains
+    params = cast(config, params)
 
-    x0 = initial_state(sc, dtype)
-    failed0, reason0 = failure(x0, params.limits)
-    carry = _Carry(
-        state=jnp.where(jnp.isfinite(x0), x0, 0.0),
-        controller=controller.init(gains, model, key),
-        acc=metrics_lib.init(dtype),
-        failed=failed0,
-        failure_time=jnp.zeros((), dtype),
-        failure_reason=reason0,
-        k=jnp.zeros((), jnp.int_),
-    )
-    bands, sur, theta_fail = params.settling, params.surrogate, params.limits.theta_fail
+    def body(carry, _):
+        return step(config, params, carry)
 
-    def fold_state(acc, alive, t, x):
-        return metrics_lib.add_state(
-            acc,
-            alive,
-            t,
-            x[0] - sc.x_ref,
-            x[2],
-            bands.band_x,
-            bands.band_theta,
-            sur,
-            dt,
-            theta_fail,
-        )
-
-    def step(carry: _Carry, _):
-        k = carry.k
-        t = k.astype(dtype) * dt
-        alive = ~carry.failed
-        x = carry.state
-        # x_0 always counts: a rollout that fails at t = 0 reports the state it had
-        acc = fold_state(carry.acc, alive | (k == 0), t, x)
-        u, ctrl, info = controller.step(gains, model, carry.controller, x, t)
-        u = jnp.where(alive, u, 0.0)
-        d = disturbance(sc, t, dt)
-        d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
-        acc = metrics_lib.add_control(acc, alive, u, d_hat - d, sur.eps_u)
-
-        candidate = integrate(
-            plant,
-            x,
-            u,
-            d,
-            dt,
-            method=config.integrator,
-            substeps=config.substeps,
-            channel=config.disturbance_channel,
-        )
-        bad, reason = failure(candidate, params.limits)
-        fails_now = alive & bad
-        keep = carry.failed | fails_now
-        new = _Carry(
-            state=jnp.where(keep, x, candidate),
-            controller=jax.tree.map(
-                lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl
-            ),
-            acc=acc,
-            failed=keep,
-            failure_time=jnp.where(fails_now, t + dt, carry.failure_time),
-            failure_reason=jnp.where(fails_now, reason, carry.failure_reason),
-            k=k + 1,
-        )
-        record = Trajectory(t, x, u, d, info) if config.record else None
-        return new, record
-
-    body = jax.checkpoint(step) if config.checkpoint else step
-    carry, trajectory = jax.lax.scan(body, carry, None, length=config.n_steps)
-    t_end = jnp.asarray(config.n_steps, dtype) * dt
-    acc = fold_state(carry.acc, ~carry.failed, t_end, carry.state)
-    m = metrics_lib.finalize(
-        acc,
-        dt,
-        carry.failed,
-        carry.failure_time,
-        carry.failure_reason,
-        controller.estimates_disturbance,
-        sur.beta_theta,
-    )
-    return RolloutResult(m, trajectory)
+    if config.checkpoint:
+        body = jax.checkpoint(body)
+    carry, trajectory = jax.lax.scan(body, init(config, params, key), None, length=config.n_steps)
+    return RolloutResult(finish(config, params, carry), trajectory)

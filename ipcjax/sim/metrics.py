@@ -12,7 +12,9 @@ Conventions:
 - Settling time is the last sample time at which the error was outside its band; a rollout
   still outside at ``T``, or failed, is *not settled* (``nan``, censored).
 - Missing values are ``nan``: settling time of an unsettled rollout, ``estimation_rms``
-  for a controller that estimates no disturbance, ``failure_time`` of a rollout that did not fail.
+  for a controller that estimates no disturbance, ``failure_time`` of a rollout that did not
+  fail, the smooth surrogates of a rollout that did not ask for them
+  (``SimConfig(surrogates=True)``: tuning, sensitivities and the worst-case search do).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ __all__ = [
     "Accumulator",
     "Metrics",
     "METRIC_NAMES",
+    "SPEC_METRIC_NAMES",
+    "SURROGATE_NAMES",
     "FAILURE_REASONS",
     "init",
     "add_state",
@@ -91,6 +95,8 @@ SURROGATE_NAMES = (
     "chattering_smooth",
     "settling_surrogate_theta",
 )
+# SPEC §8's metrics: what a sweep table holds.
+SPEC_METRIC_NAMES = tuple(n for n in METRIC_NAMES if n not in SURROGATE_NAMES)
 
 
 def init(dtype) -> Accumulator:
@@ -176,7 +182,10 @@ def finalize(
     failure_reason,
     estimates_disturbance: bool,
     beta_theta=1.0,
+    surrogates: bool = True,
 ) -> Metrics:
+    """The metrics of an accumulator; the surrogates are ``nan`` unless ``surrogates``
+    (static: they were accumulated)."""
     nan = jnp.full((), jnp.nan, acc.sum_sq_x.dtype)
 
     def settling(last_out, out_at_end):
@@ -185,7 +194,7 @@ def finalize(
 
     n_states = jnp.maximum(acc.n_states, 1.0)
     n_controls = jnp.maximum(acc.n_controls, 1.0)
-    return Metrics(
+    metrics = Metrics(
         rms_x=jnp.sqrt(acc.sum_sq_x / n_states),
         rms_theta=jnp.sqrt(acc.sum_sq_theta / n_states),
         settling_time_x=settling(acc.last_out_x, acc.out_at_last_x),
@@ -209,6 +218,9 @@ def finalize(
         settling_surrogate_theta=acc.sum_t_sq_theta
         / jnp.where(acc.sum_sq_theta > 0, acc.sum_sq_theta, 1.0),
     )
+    if surrogates:
+        return metrics
+    return metrics._replace(**{name: nan for name in SURROGATE_NAMES})
 
 
 def to_dict(metrics: Metrics) -> dict:

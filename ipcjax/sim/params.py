@@ -62,6 +62,9 @@ class SimConfig:
         checkpoint: rematerialise each sample in the backward pass (``jax.checkpoint``):
             reverse-mode memory per rollout shrinks to the scan carry per sample, for about
             one more forward pass of compute. Forward values are unchanged.
+        surrogates: also accumulate the smooth surrogate metrics (soft maximum, failure
+            barrier, smooth chattering, settling centroid) that gradient-based tools
+            optimise; off, they are ``nan`` and a step costs about 5 % less.
     """
 
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
@@ -73,6 +76,7 @@ class SimConfig:
     dtype: Literal["float64", "float32"] = "float64"
     record: bool = False
     checkpoint: bool = False
+    surrogates: bool = False
 
     def __post_init__(self):
         if not isinstance(self.controller, ControllerSpec):

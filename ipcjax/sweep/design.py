@@ -135,6 +135,9 @@ class SweepDesign:
             evaluations use other seeds than training).
         dtype: ``"float64"`` (default) or ``"float32"`` (faster; metrics agree with
             float64 to the tolerances in the README's Precision section).
+        surrogates: also compute the smooth surrogate metrics (columns
+            ``soft_max_abs_theta`` ...; the worst-case search's Monte Carlo baseline ranks
+            by them); off by default, a sweep's table holds SPEC §8's metrics.
     """
 
     axes: tuple[Axis, ...]
@@ -153,6 +156,7 @@ class SweepDesign:
     gains: dict = dataclasses.field(default_factory=dict)
     first_seed: int = 0
     dtype: str = "float64"
+    surrogates: bool = False
 
     def __post_init__(self):
         for name in ("axes", "controllers", *_OPTION_LISTS):
@@ -224,6 +228,8 @@ class SweepDesign:
             raise BadInput(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
         if self.dtype not in ("float64", "float32"):
             raise BadInput(f"dtype = {self.dtype!r}: must be one of float64, float32")
+        if not isinstance(self.surrogates, bool):
+            raise BadInput(f"surrogates = {self.surrogates!r}: must be true or false")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise BadInput(f"dt = {self.dt!r}: must be > 0 s")
         if not (math.isfinite(self.T) and self.T >= self.dt):
@@ -332,6 +338,7 @@ _TOP_KEYS = {
     "gains",
     "first_seed",
     "dtype",
+    "surrogates",
 }
 _AXIS_KEYS = {"low", "high", "num", "values", "log"}
 

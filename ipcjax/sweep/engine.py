@@ -34,7 +34,7 @@ from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lanes
-from ipcjax.sim.metrics import METRIC_NAMES
+from ipcjax.sim.metrics import METRIC_NAMES, SPEC_METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
 from ipcjax.sweep.interrupt import deferred_interrupts, raise_if_interrupted
@@ -114,9 +114,12 @@ def _chunk_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> 
     return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
 
 
-def _metrics_frame(m, n) -> pd.DataFrame:
+def _metrics_frame(m, n, surrogates: bool) -> pd.DataFrame:
+    """The metrics of the first ``n`` rows: SPEC §8's, and the surrogates if computed."""
     cols = {}
     for name, value in zip(METRIC_NAMES, m, strict=True):
+        if name not in SPEC_METRIC_NAMES and not surrogates:
+            continue
         v = np.asarray(value)[:n]
         cols[name] = np.asarray(FAILURE_REASONS)[v] if name == "failure_reason" else v
     return pd.DataFrame(cols)
@@ -139,8 +142,8 @@ def _versions(devices, processes: int = 1) -> dict:
     }
 
 
-# The lane width per platform is one for everything (ipcjax.sim.batch.LANES), so a sweep
-# row equals the same rollout run alone (ipcjax.simulate) bit for bit.
+# The lane width per platform is one for every batch and sweep (ipcjax.sim.batch.LANES), so
+# a rollout's row is the same, bit for bit, in any sweep of any chunk size.
 SWEEP_LANES = LANES
 
 
@@ -183,14 +186,19 @@ def _structures(design: SweepDesign, table: pd.DataFrame):
 def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
     """The rows of one chunk with their metrics (one call of the compiled runner)."""
     config = SimConfig(
-        controller=spec, n_steps=n_steps_for(design.T, design.dt), dtype=design.dtype
+        controller=spec,
+        n_steps=n_steps_for(design.T, design.dt),
+        dtype=design.dtype,
+        surrogates=design.surrogates,
     )
     runner = chunk_runner(config, devs, lanes)
     params = params_for_rows(design, spec, block)
     keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
     params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
     m = runner(params, keys)
-    return pd.concat([block.reset_index(drop=True), _metrics_frame(m, len(block))], axis=1)
+    return pd.concat(
+        [block.reset_index(drop=True), _metrics_frame(m, len(block), design.surrogates)], axis=1
+    )
 
 
 def evaluate(
@@ -295,7 +303,7 @@ def run_sweep(
     design: SweepDesign,
     out: str | Path,
     *,
-    chunk_size: int = 1024,
+    chunk_size: int | None = None,
     devices: int | None = None,
     lanes: int | None = None,
     resume: bool = False,
@@ -326,7 +334,9 @@ def run_sweep(
     Args:
         design: the experiment.
         out: output folder (``chunks/``, ``manifest.json``, ``rollouts.parquet``).
-        chunk_size: rollouts per chunk (>= 1): the unit of writing and of loss on interrupt.
+        chunk_size: rollouts per chunk (>= 1): the unit of writing and of loss on interrupt
+            (default: one lane block per device, ``devices x lanes``; a smaller chunk is
+            padded to that anyway).
         devices: how many of this process's devices to shard over (default all).
         lanes: lane-block width (see :mod:`ipcjax.sim.batch`; default per platform,
             :data:`SWEEP_LANES`).
@@ -344,6 +354,7 @@ def run_sweep(
     """
     devs = _devices(devices)
     lanes = sweep_lanes(devs) if lanes is None else lanes
+    chunk_size = len(devs) * lanes if chunk_size is None else chunk_size
     _check_sizes(chunk_size, lanes)
     table = _checked_table(design)
     total = len(table)

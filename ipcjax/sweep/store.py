@@ -20,7 +20,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ipcjax.errors import BadInput
-from ipcjax.sim.metrics import METRIC_NAMES
+from ipcjax.sim.metrics import SPEC_METRIC_NAMES
 
 __all__ = [
     "ROLLOUTS_FILE",
@@ -51,7 +51,7 @@ def write_parquet(df: pd.DataFrame, path: Path, metadata: dict) -> pd.DataFrame:
     return table.to_pandas()
 
 
-REQUIRED_COLUMNS = ("rollout", "controller", "seed", *METRIC_NAMES)
+REQUIRED_COLUMNS = ("rollout", "controller", "seed", *SPEC_METRIC_NAMES)
 
 
 def rollouts_dataset(out: str | Path) -> tuple[Path, dict]:

@@ -78,7 +78,12 @@ def training_set(design: SweepDesign, controller: str | ControllerSpec) -> Train
     table = rollout_table(design)
     params = jax.tree.map(jnp.asarray, params_for_rows(design, spec, table))
     keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
-    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), checkpoint=True)
+    config = SimConfig(
+        controller=spec,
+        n_steps=n_steps_for(design.T, design.dt),
+        checkpoint=True,
+        surrogates=True,
+    )
     return TrainingSet(config, params, keys, design.T)
 
 

@@ -168,7 +168,8 @@ SHARPNESS = 1000.0  # 1/rad: the soft max is within log(n)/beta = 0.009 rad of t
 def _design(base: SweepDesign | None, controller: str, sharpness: float) -> SweepDesign:
     base = base or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
     values = {"surrogate.beta_theta": sharpness, **base.values}  # the caller's value wins
-    return dataclasses.replace(base, controllers=(controller,), values=values)
+    # the Monte Carlo baseline ranks its rows by the same smooth severity as the gradient
+    return dataclasses.replace(base, controllers=(controller,), values=values, surrogates=True)
 
 
 def gradient_search(
@@ -207,7 +208,12 @@ def gradient_search(
     box.check(spec)
     design = _design(base, controller, sharpness)
     T = design.T
-    config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), checkpoint=True)
+    config = SimConfig(
+        controller=spec,
+        n_steps=n_steps_for(design.T, design.dt),
+        checkpoint=True,
+        surrogates=True,
+    )
     p0 = jax.tree.map(jnp.asarray, base_params(design, spec))
     key = jax.random.key(design.first_seed)
     u0 = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(starts)
