@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 from ipcjax.sweep.engine import read_rollouts
 
@@ -41,6 +42,7 @@ def _sweep(cfg, out, *extra, env=None):
     ]
 
 
+@pytest.mark.slow
 def test_two_processes_on_localhost_equal_one(tmp_path):
     cfg = tmp_path / "d.toml"
     cfg.write_text(CONFIG)

@@ -51,7 +51,15 @@ def test_committed_without_outputs_and_with_a_parameters_cell(name):
         assert line.split("=")[0].strip() in params[0].source, line
 
 
-@pytest.mark.parametrize("name", sorted(SMALL))
+# The quickstart runs in the default suite; the two longer notebooks (about 40-50 s each)
+# with the slow tests, which CI runs too.
+@pytest.mark.parametrize(
+    "name",
+    [
+        n if n == "quickstart.ipynb" else pytest.param(n, marks=pytest.mark.slow)
+        for n in sorted(SMALL)
+    ],
+)
 def test_notebook_runs_top_to_bottom(name):
     nb = execute(NOTEBOOKS / name, SMALL[name])
     errors = [

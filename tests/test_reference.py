@@ -1,19 +1,27 @@
-"""Every earlier number, bit for bit (issue 6: "must not change").
+"""Regression check: today's numbers against the tables in ``tests/data/``, within stated
+tolerances.
 
-The reference files in ``tests/data/`` were written by the code before the issue-6
-refactor (see ``tests/data/reference_platform.json`` for the commit, JAX version and CPU);
-the sweep tables were regenerated once since, in issue 11, for a change in the last bits
-that ``reference_platform.json`` ("regenerated") records and bounds.
-A difference here means a change in what a rollout computes: if an issue allows it, say so
-and regenerate with the commands in ``reference_platform.json``.
+Exact means agreeing with an independent reference within a stated tolerance
+(``tests/test_reference_loop.py`` checks every controller and scenario against an
+independent NumPy loop). These tables guard against a *change of behaviour*: a metric that
+moves beyond its tolerance below, a failure flag or reason that changes, or a failure or
+settling time that moves by a sample. Changing a rounding (a faster formula, another XLA)
+moves the continuous metrics by far less than their tolerance. Where the tables were
+written on this very platform (``reference_platform.json``: JAX, jaxlib, CPU, Python), the
+rollouts must also agree bit for bit; elsewhere that check is skipped, never the
+tolerance one. To rewrite the tables when an issue allows a number to change, run the
+commands in ``reference_platform.json`` and record what changed there.
 """
 
 import csv
 import json
 import math
+import platform
 import sys
 from pathlib import Path
 
+import jax
+import jaxlib
 import pytest
 
 DATA = Path(__file__).parent / "data"
@@ -21,6 +29,70 @@ sys.path.insert(0, str(DATA))
 import reference_cases  # noqa: E402
 
 PLATFORM = json.loads((DATA / "reference_platform.json").read_text())
+
+
+def _cpu() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+HERE = {
+    "jax": jax.__version__,
+    "jaxlib": jaxlib.__version__,
+    "cpu": _cpu(),
+    "python": platform.python_version(),
+}
+SAME_PLATFORM = all(PLATFORM.get(k) == v for k, v in HERE.items())
+bit_for_bit = pytest.mark.skipif(
+    not SAME_PLATFORM, reason="tables written on another platform: tolerance check only"
+)
+
+# Relative tolerance of every continuous metric: how far it may move when only the rounding
+# changes. Measured when the tables were last rewritten (reference_platform.json): with the
+# boundary layer (sat switching) in float64 the largest change of any cell was 6e-14; with
+# sign switching, which turns a last-bit difference into another switching sequence, 2e-7
+# in 2 s; in float32, 9e-7. The tolerances leave a factor of 10 to 10^4 above that and
+# still catch any change of the model (a wrong gain moves these metrics by 1e-3 or more).
+RTOL = 1e-9
+RTOL_AMPLIFIED = 1e-5  # sign switching, float32
+CONTINUOUS = (
+    "rms_x",
+    "rms_theta",
+    "control_energy",
+    "max_abs_u",
+    "max_abs_theta",
+    "max_abs_x",
+    "estimation_rms",
+    "chattering",
+    "soft_max_abs_theta",
+    "failure_barrier",
+    "chattering_smooth",
+    "settling_surrogate_theta",
+)
+EXACT = ("failed", "failure_reason")  # a change here is a change of behaviour
+SAMPLE_TIMES = ("settling_time_x", "settling_time_theta", "failure_time")  # within a sample
+
+
+def rtol_for(case: dict) -> float:
+    amplified = case.get("switching") == "sign" or case.get("dtype") == "float32"
+    return RTOL_AMPLIFIED if amplified else RTOL
+
+
+def agree(metric: str, old, new, dt: float, rtol: float = RTOL) -> bool:
+    """Whether ``new`` is within ``metric``'s tolerance of ``old`` (None / nan: missing)."""
+    missing = [v is None or (isinstance(v, float) and math.isnan(v)) for v in (old, new)]
+    if any(missing):
+        return all(missing)
+    if metric in EXACT or not isinstance(old, float):
+        return old == new
+    if metric in SAMPLE_TIMES:
+        return abs(new - old) <= dt * (1 + 1e-9)
+    return abs(new - old) <= rtol * abs(old)
 
 
 def _parse(text: str):
@@ -37,12 +109,6 @@ def _parse(text: str):
 def _reference_rows():
     with open(DATA / "rollouts_before.csv", newline="") as f:
         return {row["case"]: row for row in csv.DictReader(f)}
-
-
-def _same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float):
-        return a == b or (math.isnan(a) and math.isnan(b))
-    return a == b
 
 
 CASES = reference_cases.CASES + reference_cases.GAIN_CASES
@@ -86,15 +152,46 @@ def _fast(case) -> bool:
     [c if _fast(c) else pytest.param(c, marks=pytest.mark.slow) for c in CASES],
     ids=[reference_cases.case_id(c) for c in CASES],
 )
-def test_rollout_numbers_unchanged(case):
+def test_rollout_numbers_within_tolerance(case):
     expected = _reference_rows()[reference_cases.case_id(case)]
     got = reference_cases.compute(case)
+    dt = case.get("dt", 1e-3)
     diffs = [
         f"{k}: {expected[k]} -> {got[k]!r}"
         for k in expected
-        if k != "case" and not _same(_parse(expected[k]), got[k])
+        if k != "case"
+        and not agree(k.split(".", 1)[1], _parse(expected[k]), got[k], dt, rtol_for(case))
     ]
     assert not diffs, "; ".join(diffs)
+
+
+@pytest.mark.slow
+@bit_for_bit
+def test_rollout_numbers_bit_for_bit_on_the_tables_platform():
+    """On the platform that wrote them, the fast cases reproduce every bit."""
+    rows = _reference_rows()
+    for case in (c for c in CASES if _fast(c)):
+        got = reference_cases.compute(case)
+        for k, text in rows[reference_cases.case_id(case)].items():
+            if k == "case":
+                continue
+            old, new = _parse(text), got[k]
+            same = old == new or (
+                isinstance(old, float) and isinstance(new, float) and math.isnan(old)
+            )
+            assert same or (old is None and new is None), f"{case}: {k}: {old!r} -> {new!r}"
+
+
+def test_tolerances_catch_a_change_of_behaviour():
+    """The check fails for what it must catch: a moved RMS, a flipped flag, a time off by
+    two samples; and passes rounding."""
+    assert agree("rms_theta", 0.01, 0.01 * (1 + 1e-12), 1e-3)
+    assert not agree("rms_theta", 0.01, 0.01 * (1 + 1e-6), 1e-3)
+    assert not agree("failed", False, True, 1e-3)
+    assert not agree("failure_reason", "angle limit", "non-finite state", 1e-3)
+    assert agree("failure_time", 5.001, 5.002, 1e-3)
+    assert not agree("failure_time", 5.001, 5.003, 1e-3)
+    assert not agree("settling_time_theta", 2.5, None, 1e-3)
 
 
 # --- the studies' tables -------------------------------------------------------------------
@@ -117,23 +214,45 @@ METRICS = [
 ]
 
 
-def _assert_frames_equal_bitwise(new, old, keys, cols):
+def _column_rule(column: str):
+    """``("rtol", r)``, ``("sample", None)`` or ``("exact", None)`` for a table column: a
+    metric's own rule, and for a statistic of a metric (``rms_theta_median``) the metric's."""
+    metric = max(
+        (m for m in (*CONTINUOUS, *SAMPLE_TIMES) if column.startswith(m)), key=len, default=""
+    )
+    if metric in CONTINUOUS:
+        return "rtol", RTOL
+    if metric in SAMPLE_TIMES:
+        return "sample", None
+    return "exact", None  # counts, flags, reasons, failure rates, the paper's numbers
+
+
+def _assert_frames_agree(new, old, keys, cols, dt=1e-3):
+    """Every row of ``old`` in ``new``, each column within its tolerance."""
     import numpy as np
 
     merged = old.merge(new, on=keys, how="left", suffixes=("_old", "_new"), indicator=True)
     assert (merged["_merge"] == "both").all(), "rows missing from the new table"
     for c in cols:
         a, b = merged[f"{c}_old"].to_numpy(), merged[f"{c}_new"].to_numpy()
-        if a.dtype.kind == "f":
-            same = (a == b) | (np.isnan(a) & np.isnan(b.astype(float)))
-        else:
+        rule, rtol = _column_rule(c)
+        if a.dtype.kind != "f":
             same = a == b
+        else:
+            b = b.astype(float)
+            both_nan = np.isnan(a) & np.isnan(b)
+            if rule == "rtol":
+                same = (np.abs(a - b) <= rtol * np.abs(a)) | both_nan
+            elif rule == "sample":
+                same = (np.abs(a - b) <= dt * (1 + 1e-9)) | both_nan
+            else:
+                same = (a == b) | both_nan
         assert same.all(), f"{c}: {int((~same).sum())} rows differ"
 
 
-def test_mass_sweep_rollouts_unchanged_on_a_subset():
-    """A sub-design of studies/mass_sweep.py: its rows equal the reference rows bit for bit
-    (a rollout's numbers do not depend on the design around it)."""
+def test_mass_sweep_rollouts_agree_on_a_subset():
+    """A sub-design of studies/mass_sweep.py: its rows agree with the reference rows (a
+    rollout's numbers do not depend on the design around it)."""
     import numpy as np
     import pandas as pd
 
@@ -152,11 +271,11 @@ def test_mass_sweep_rollouts_unchanged_on_a_subset():
         new = run_sweep(design, tmp, quiet=True)
     old = old[old.mass_scale.isin(picks) & (old.seed < 3)]
     assert len(old) == len(new) == 2 * (4 + 2 * 3)
-    _assert_frames_equal_bitwise(new, old, ["controller", "mass_scale", "seed"], METRICS)
+    _assert_frames_agree(new, old, ["controller", "mass_scale", "seed"], METRICS)
 
 
 @pytest.mark.slow
-def test_mass_sweep_study_unchanged(tmp_path):
+def test_mass_sweep_study_agrees(tmp_path):
     """``python studies/mass_sweep.py``: every rollout and every summary number."""
     import subprocess
 
@@ -173,16 +292,16 @@ def test_mass_sweep_study_unchanged(tmp_path):
     new = pd.read_parquet(out / "rollouts.parquet")
     old = pd.read_parquet(DATA / "mass_sweep_rollouts_before.parquet")
     assert len(new) == len(old)
-    _assert_frames_equal_bitwise(new, old, ["controller", "mass_scale", "seed"], METRICS)
+    _assert_frames_agree(new, old, ["controller", "mass_scale", "seed"], METRICS)
     new_s = pd.read_csv(out / "summary.csv")
     old_s = pd.read_csv(DATA / "mass_sweep_summary_before.csv")
     labels = ("controller", "composition", "elm_law", "switching")
     numeric = [c for c in old_s.columns if c not in labels]
-    _assert_frames_equal_bitwise(new_s, old_s, ["controller"], numeric)
+    _assert_frames_agree(new_s, old_s, ["controller"], numeric)
 
 
 @pytest.mark.slow
-def test_table3_study_unchanged(tmp_path):
+def test_table3_study_agrees(tmp_path):
     """``python studies/table3.py --seeds 200``: every cell of Table 3."""
     import subprocess
 
@@ -211,4 +330,4 @@ def test_table3_study_unchanged(tmp_path):
         t["elm_law"] = t.elm_law.fillna("-")
     keys = ["controller", "scenario", "composition", "elm_law"]
     assert len(new) == len(old)
-    _assert_frames_equal_bitwise(new, old, keys, [c for c in old.columns if c not in keys])
+    _assert_frames_agree(new, old, keys, [c for c in old.columns if c not in keys])

@@ -109,13 +109,16 @@ def case_id(case: dict) -> str:
 
 
 def compute(case: dict) -> dict:
-    """Every metric of one case, by the lane-block path (``ipcjax.simulate``, as sweeps
-    compute) and by the scalar program (``jit_rollout``)."""
+    """Every metric of one case, by the lane-block path (a batch of one, as sweeps
+    compute) and by the scalar program (``jit_rollout``, as ``ipcjax.simulate`` computes)."""
+    import dataclasses
+
     import jax
+    import jax.numpy as jnp
 
     import ipcjax
     from ipcjax.control import entry
-    from ipcjax.sim import metrics
+    from ipcjax.sim import batch_metrics, metrics
 
     # Before issue 6 a controller ignored options it does not take (LQR with
     # composition="paper"); now they are refused, so they are dropped here.
@@ -125,11 +128,12 @@ def compute(case: dict) -> dict:
         if k not in ("controller", "scenario", "seed")
         and (k not in _STATIC_OPTIONS or k in entry(case["controller"]).options)
     }
-    lane = metrics.to_dict(
-        ipcjax.simulate(case["controller"], case["scenario"], seed=case["seed"], **kw).metrics
-    )
     config, params = ipcjax.build(case["controller"], case["scenario"], **kw)
-    jit = ipcjax.jit_rollout(config, params, jax.random.key(case["seed"])).metrics
+    config = dataclasses.replace(config, surrogates=True)  # the tables hold them too
+    key = jax.random.key(case["seed"])
+    one = batch_metrics(config, *jax.tree.map(lambda x: jnp.asarray(x)[None], (params, key)))
+    lane = metrics.to_dict(jax.tree.map(lambda x: x[0], one))
+    jit = ipcjax.jit_rollout(config, params, key).metrics
     row = {"case": case_id(case)}
     row.update({f"lanes.{k}": v for k, v in lane.items()})
     row.update({f"jit.{k}": v for k, v in metrics.to_dict(jit).items()})
