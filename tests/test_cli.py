@@ -108,3 +108,16 @@ def test_params_lists_every_traced_number_with_unit_default_and_range():
     table = run("params", "--controller", "lqr")
     assert table.returncode == 0 and "gains.q_theta" in table.stdout
     assert not any(line.strip().startswith("gains.k1 ") for line in table.stdout.splitlines())
+
+
+@pytest.mark.parametrize(
+    "command",
+    [[], *([c] for c in ("simulate", "sweep", "summarize", "params", "tune", "worst-case"))]
+    + [["boundary"]],
+    ids=lambda c: " ".join(c) or "ipcjax",
+)
+def test_every_help_text_prints_and_exits_0(command):
+    """``--help`` is the first thing a new user types (it once crashed on a '%')."""
+    out = run(*command, "--help")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "usage:" in out.stdout and "Traceback" not in out.stderr

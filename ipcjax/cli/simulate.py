@@ -88,7 +88,8 @@ def add_parser(sub) -> None:
             dest=dest,
             type=number,
             default=None,
-            help=f"{decl.doc} [{decl.unit}] (sets {name})",
+            # argparse formats help with %: a literal one in a description must be doubled
+            help=f"{decl.doc} [{decl.unit}] (sets {name})".replace("%", "%%"),
         )
     add_set_option(p)
     p.add_argument(
