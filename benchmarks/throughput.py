@@ -3,23 +3,26 @@ one run, and where the time goes.
 
     python benchmarks/throughput.py [--quick] [--out benchmarks/RESULTS.md]
 
-For ELM-HNFTSM and HNFTSM (RK4, dt 1 ms), float64 and float32, at batch sizes 64, 1 024,
-4 096 and 16 384 (``--quick``: 1 024 and 4 096):
+For ELM-HNFTSM and HNFTSM (RK4, dt 1 ms), float64 and float32, at batch sizes 1 024 and
+4 096 (and 16 384 without ``--quick``):
 
 - **ipcjax**: ``ipcjax.sweep.engine.evaluate`` (the public sweep path, every device,
   the default lane width), timed as a *marginal* rate between two horizons, so start-up
   and compilation cancel out: rollouts x (n2 - n1) / (t2 - t1);
 - **NumPy**: ``numpy_loop.py``, the same loop vectorised over the batch;
-- **numba**: ``numba_loop.py``, parallel over the batch with 2 threads (optional: the
+- **numba**: ``numba_loop.py``, ``prange`` over the batch on every core (optional: the
   ``bench`` extra);
 - **SciPy**: one ``solve_ivp`` rollout (RK45 per sample under zero-order hold), for scale.
 
-The NumPy and numba loops are first checked against ipcjax to 1e-9 (float64). Then:
-compilation time per structure, that a second sweep does not compile again, peak memory
-against the horizon and the batch, the sweep engine's host-side share (rows, Parquet),
-the speed-up from 1 to all host devices, and the HLO of one step (what it computes, and the
-fraction of this machine's measured arithmetic rate it reaches). Prints the tables and
-writes them, with the machine, the versions and the command, to ``--out``.
+This machine's timings vary by 20 % from minute to minute, so each rate is the best of
+several repeats, and ipcjax and numba are measured in turns, round after round, so that
+their ratio compares the same minutes. The NumPy and numba loops are first checked against
+ipcjax (float64). Then: the latency of one rollout after compilation, compilation time per
+structure, that a second sweep does not compile again, peak memory against the horizon
+and the batch, the sweep engine's host-side share (rows, Parquet), the speed-up from 1 to
+all host devices, and the HLO of one step (what it computes, and the fraction of this
+machine's measured arithmetic rate it reaches). Prints the tables and writes them, with the
+machine, the versions and the command, to ``--out``.
 """
 
 from __future__ import annotations
@@ -71,10 +74,11 @@ def _design(controller, batch, T, dtype="float64"):
 
 
 def _features(batch):
+    """ELM features of 8 seeds, repeated: ``gamma`` (B, N, 4) as eq. (35), ``alpha`` (N, B)."""
     st = [elm.init(jax.random.key(i), 20) for i in range(8)]
-    gamma = np.ascontiguousarray(np.stack([np.asarray(st[i % 8].gamma) for i in range(batch)]))
-    alpha = np.ascontiguousarray(np.stack([np.asarray(st[i % 8].alpha) for i in range(batch)], 1))
-    return gamma, alpha
+    gamma = np.stack([np.asarray(st[i % 8].gamma).T for i in range(batch)])
+    alpha = np.stack([np.asarray(st[i % 8].alpha) for i in range(batch)], 1)
+    return np.ascontiguousarray(gamma), np.ascontiguousarray(alpha)
 
 
 def check_baselines() -> float:
@@ -91,12 +95,18 @@ def check_baselines() -> float:
         pts = pd.DataFrame({"mass_scale": scales, "shock_amplitude": 3.0, "seed": np.arange(B)})
         ref = evaluate_points(base, c, pts)
         st = [elm.init(jax.random.key(i), 20) for i in range(B)]
-        gamma = np.ascontiguousarray(np.stack([np.asarray(s.gamma) for s in st]))
+        gamma = np.ascontiguousarray(np.stack([np.asarray(s.gamma).T for s in st]))
         alpha = np.ascontiguousarray(np.stack([np.asarray(s.alpha) for s in st], 1))
         e = c.startswith("elm")
+        features = {"gamma": gamma, "alpha": alpha} if e else {}
         outs = [
             numpy_loop.rollout(
-                600, scales, (np.full(B, 3.0), 0.2, 0.2), gamma if e else None, alpha if e else None
+                c,
+                600,
+                cart_mass_scale=scales,
+                pole_mass_scale=scales,
+                shock=(np.full(B, 3.0), 0.2, 0.2),
+                **features,
             )
         ]
         if numba_loop is not None:
@@ -110,33 +120,62 @@ def check_baselines() -> float:
     return worst
 
 
-def jax_rate(controller, batch, dtype, T1, T2, devices=None) -> float:
-    for T in (T1, T2):  # compile both horizons
-        evaluate(_design(controller, batch, T, dtype), chunk_size=batch, devices=devices)
-    times = {}
-    for T in (T1, T2):
+def _best(fn, repeats) -> float:
+    """Shortest of ``repeats`` timed calls of ``fn``, s."""
+    best = float("inf")
+    for _ in range(repeats):
         t = time.perf_counter()
-        df = evaluate(_design(controller, batch, T, dtype), chunk_size=batch, devices=devices)
-        times[T] = time.perf_counter() - t
-    return len(df) * round((T2 - T1) / 1e-3) / (times[T2] - times[T1])
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def jax_rate(controller, batch, dtype, T1, T2, devices=None, repeats=3) -> float:
+    designs = {T: _design(controller, batch, T, dtype) for T in (T1, T2)}
+    for d in designs.values():  # compile both horizons
+        evaluate(d, chunk_size=batch, devices=devices)
+    times = {
+        T: _best(lambda d=d: evaluate(d, chunk_size=batch, devices=devices), repeats)
+        for T, d in designs.items()
+    }
+    return batch * round((T2 - T1) / 1e-3) / (times[T2] - times[T1])
 
 
 def numpy_rate(controller, batch, n=200) -> float:
     scales = np.geomspace(0.5, 3.0, batch)
-    g, a = _features(batch) if controller.startswith("elm") else (None, None)
+    e = controller.startswith("elm")
+    g, a = _features(batch) if e else (None, None)
     t = time.perf_counter()
-    numpy_loop.rollout(n, scales, (np.full(batch, 3.0), 0.05, 0.1), g, a)
+    numpy_loop.rollout(
+        controller,
+        n,
+        cart_mass_scale=scales,
+        pole_mass_scale=scales,
+        shock=(np.full(batch, 3.0), 0.05, 0.1),
+        gamma=g,
+        alpha=a,
+    )
     return batch * n / (time.perf_counter() - t)
 
 
-def numba_rate(controller, batch, n=1000) -> float:
+def numba_rate(controller, batch, n=1000, repeats=3) -> float:
     scales = np.geomspace(0.5, 3.0, batch)
     g, a = _features(batch)
     e = controller.startswith("elm")
     numba_loop.rollout(10, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)  # compile
-    t = time.perf_counter()
-    numba_loop.rollout(n, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)
-    return batch * n / (time.perf_counter() - t)
+    run = lambda: numba_loop.rollout(n, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)  # noqa: E731
+    return batch * n / _best(run, repeats)
+
+
+def single_latency(controller, T=10.0, repeats=5) -> tuple[float, float]:
+    """``ipcjax.simulate`` of one rollout of ``T`` s after compilation: (s per call, the
+    samples per second it runs)."""
+    def one():  # simulate returns at once (JAX dispatches asynchronously): wait for it
+        return jax.block_until_ready(ipcjax.simulate(controller, "shock", T=T).metrics)
+
+    one()  # compile
+    best = _best(one, repeats)
+    return best, round(T / 1e-3) / best
 
 
 def scipy_rate(n=200) -> float:
@@ -147,7 +186,7 @@ def scipy_rate(n=200) -> float:
     g, a = _features(1)
     t0 = time.perf_counter()
     for _ in range(n):
-        u, S, _, H, g_sum = numpy_loop.control(x[:, None], beta, g, a, True)
+        u, S, _, H, g_sum = numpy_loop.control("elm-hnftsm", x[:, None], beta, g, a)
         F = float(u[0])
         x = solve_ivp(
             lambda t, s, F=F: numpy_loop.field(s[:, None], F, **numpy_loop.PLANT)[:, 0],
@@ -223,39 +262,24 @@ def host_overhead(batch=8192, T=2.0, repeats=3) -> tuple[float, float]:
 
 
 def step_cost(controller) -> dict:
-    """XLA's cost analysis and op counts of one closed-loop step (control, disturbance,
-    RK4, failure test, metrics) for one lane block."""
-    from ipcjax.control.registry import make
-    from ipcjax.model import disturbance, failure, integrate
-    from ipcjax.sim import metrics as M
-    from ipcjax.sim.loop import controller_model, true_plant
+    """XLA's cost analysis and op counts of one closed-loop step (metrics, control,
+    disturbance, RK4, failure test) on one lane block, as the sweep path compiles it."""
+    import functools
+
+    from ipcjax.sim import loop
 
     config, params = ipcjax.build(controller, "shock", T=0.5)
-    ctrl = make(config.controller)
     lanes = sweep_lanes(jax.devices())
-
-    def one(p, x, state, acc, t):
-        model, plant = controller_model(config, p), true_plant(p)
-        alive = jnp.ones((), bool)
-        acc = M.add_state(acc, alive, t, x[0], x[2], 0.01, 0.005, p.surrogate, p.dt, 1.0)
-        u, state, info = ctrl.step(p.gains, model, state, x, t)
-        d = disturbance(p.scenario, t)
-        acc = M.add_control(acc, alive, u, info.d_hat - d, p.surrogate.eps_u)
-        new = integrate(plant, x, u, d, p.dt)
-        return new, state, acc, failure(new, p.limits)
-
-    def batch(p, key):
-        p = jax.tree.map(jnp.asarray, p)
-        state = ctrl.init(p.gains, controller_model(config, p), key)
-        x = jnp.array([0.0, 0.0, -0.05, 0.0])
-        acc = M.init(jnp.float64)
-        shifts = jnp.linspace(0.0, 1e-3, lanes)
-        return jax.vmap(lambda s: one(p, x + s, state, acc, 0.1))(shifts)
-
-    compiled = jax.jit(batch).lower(params, jax.random.key(0)).compile()
+    batch = jax.tree.map(lambda x: jnp.full((lanes,), x), params)
+    keys = jax.vmap(jax.random.key)(jnp.arange(lanes))
+    batch = jax.vmap(functools.partial(loop.cast, config))(batch)
+    carry = jax.vmap(functools.partial(loop.init, config))(batch, keys)
+    one = jax.jit(jax.vmap(lambda p, c: loop.step(config, p, c)[0]))
+    compiled = one.lower(batch, carry).compile()
     text = compiled.as_text()
-    ops = ("sine", "cosine", "exponential", "log", "power", "divide", "sqrt")
+    ops = ("round-nearest-even", "tanh", "exponential", "log", "power", "divide", "sine")
     counts = {op: len(re.findall(rf" {op}\(", text)) for op in ops}
+    counts["kernels"] = len(re.findall(r"= \S+ fusion\(", text))
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     counts["flops"] = float(cost.get("flops", 0.0)) / lanes
@@ -264,29 +288,33 @@ def step_cost(controller) -> dict:
 
 
 def peak_flops() -> float:
-    """The rate of independent vectorised float64 multiply-adds, 64 per loop iteration, on
-    every device: this machine's practical arithmetic limit for XLA code."""
-    n_dev = len(jax.devices())
+    """The rate of vectorised float64 multiply-adds on every device, 16 independent chains
+    per element (so the FMA latency is hidden, as in a step's many independent terms):
+    this machine's practical arithmetic limit for XLA code."""
+    n_dev, chains, depth = len(jax.devices()), 16, 16
     x = jnp.ones((n_dev, 4096), jnp.float64)
 
     @jax.pmap
-    def chain(v):
+    def run(v):
         def body(_, v):
-            for _ in range(64):
-                v = v * 0.9999999 + 1e-7
-            return v
+            acc = jnp.zeros_like(v)
+            for j in range(chains):
+                y = v + j * 1e-3
+                for _ in range(depth):
+                    y = y * 0.9999999 + 1e-7
+                acc = acc + y
+            return acc * (1.0 / chains)
 
         return jax.lax.fori_loop(0, 500, body, v)
 
-    chain(x).block_until_ready()
-    t = time.perf_counter()
-    chain(x).block_until_ready()
-    return n_dev * 4096 * 500 * 64 * 2 / (time.perf_counter() - t)
+    run(x).block_until_ready()
+    seconds = _best(lambda: run(x).block_until_ready(), 5)
+    return n_dev * 4096 * 500 * chains * (2 * depth + 2) / seconds
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="two batch sizes, short horizons (~2 min)")
+    ap.add_argument("--quick", action="store_true", help="two batch sizes, short horizons (~3 min)")
     ap.add_argument(
         "--smoke",
         action="store_true",
@@ -295,13 +323,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "RESULTS.md"), help="Markdown file to write")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    batches = (1024, 4096) if args.quick else (64, 1024, 4096, 16384)
-    T1, T2 = (0.25, 1.0) if args.quick else (0.5, 4.0)
+    batches = (1024, 4096) if args.quick else (1024, 4096, 16384)
+    T1, T2 = (0.25, 1.25) if args.quick else (0.5, 4.0)
     ref_batch, rss_batches = 4096, (1024, 16384)
+    rounds = 3
     if args.smoke:
         batches, (T1, T2), ref_batch, rss_batches = (64,), (0.02, 0.05), 64, (64, 128)
+        rounds = 1
     if numba is not None:
-        numba.set_num_threads(min(2, os.cpu_count() or 1))
+        numba.set_num_threads(os.cpu_count() or 1)
     lines = []
 
     def say(text=""):
@@ -335,22 +365,40 @@ def main(argv=None) -> int:
     )
     say()
     say(
-        "| controller | batch | ipcjax float64 | ipcjax float32 | NumPy | numba (2 threads) |"
+        f"Rates are the best of {rounds} rounds; in each round ipcjax (float64, float32) and "
+        "numba run in turn, each itself the best of 3 calls."
+    )
+    say()
+    say(
+        "| controller | batch | ipcjax float64 | ipcjax float32 | NumPy | numba (all cores) |"
         " ipcjax / NumPy | ipcjax / numba | float32 / float64 |"
     )
     say("|---|---|---|---|---|---|---|---|---|")
     rates = {}
     for c in ("elm-hnftsm", "hnftsm"):
         for b in batches:
-            j64 = jax_rate(c, b, "float64", T1, T2)
-            j32 = jax_rate(c, b, "float32", T1, T2)
+            best = {"j64": 0.0, "j32": 0.0, "nba": 0.0}
+            for _ in range(rounds):
+                best["j64"] = max(best["j64"], jax_rate(c, b, "float64", T1, T2))
+                best["j32"] = max(best["j32"], jax_rate(c, b, "float32", T1, T2))
+                if numba:
+                    best["nba"] = max(best["nba"], numba_rate(c, b, 50 if args.smoke else 1000))
+            j64, j32, nba = best["j64"], best["j32"], best["nba"] or float("nan")
             npy = numpy_rate(c, b, 20 if args.smoke else 200)
-            nba = numba_rate(c, b, 50 if args.smoke else 1000) if numba else float("nan")
             rates[(c, b)] = (j64, j32, npy, nba)
             say(
                 f"| {c} | {b} | {j64 / 1e6:.2f} M | {j32 / 1e6:.2f} M | {npy / 1e6:.2f} M | "
                 f"{nba / 1e6:.2f} M | {j64 / npy:.1f}x | {j64 / nba:.2f}x | {j32 / j64:.2f}x |"
             )
+    say()
+    T_one = 1.0 if args.smoke else 10.0
+    for c in ("elm-hnftsm", "hnftsm"):
+        latency, per_s = single_latency(c, T_one)
+        say(
+            f'- One rollout, `ipcjax.simulate("{c}", "shock", T={T_one:g})` after '
+            f"compilation: {latency * 1e3:.1f} ms ({per_s / 1e6:.2f} M samples/s; the scalar "
+            "program, no padded lane block)."
+        )
     say()
     say(
         f"SciPy `solve_ivp`, one rollout, RK45 per 1 ms sample under zero-order hold: "
@@ -395,16 +443,18 @@ def main(argv=None) -> int:
     limit = peak_flops()
     for c in ("elm-hnftsm", "hnftsm"):
         h = step_cost(c)
-        flops, trans = h.pop("flops"), h.pop("transcendentals")
+        flops, trans, kernels = h.pop("flops"), h.pop("transcendentals"), h.pop("kernels")
         ops = ", ".join(f"{v} {k}" for k, v in h.items())
         rate = rates[(c, ref_batch)][0]
+        floor_rate = limit / flops
         say(
-            f"- {c}: one step compiles to {ops} (XLA computes sin and cos more than once: "
-            f"it duplicates them into fusions); cost analysis {flops:.0f} flops and "
-            f"{trans:.0f} transcendentals per lane. At {rate / 1e6:.2f} M steps/s that is "
-            f"{rate * flops / 1e9:.1f} GFLOP/s plus {rate * trans / 1e9:.2f} G "
-            f"transcendentals/s, against {limit / 1e9:.0f} GFLOP/s of independent "
-            f"vectorised multiply-adds on this machine ({rate * flops / limit:.0%} of it)."
+            f"- {c}: one step on a lane block compiles to {kernels} kernels (XLA fusions) "
+            f"with {ops} (round-nearest-even: one per sin/cos polynomial, which XLA "
+            f"duplicates into the kernels that need it); cost analysis {flops:.0f} flops "
+            f"and {trans:.0f} transcendentals per lane. The arithmetic limit of this machine "
+            f"({limit / 1e9:.0f} GFLOP/s of vectorised multiply-adds, 16 independent chains, "
+            f"over every device) allows {floor_rate / 1e6:.0f} M steps/s of {flops:.0f} "
+            f"flops; {rate / 1e6:.2f} M is {rate / floor_rate:.0%} of it."
         )
     say()
     say(f"Run time {time.perf_counter() - t_start:.0f} s.")
