@@ -280,7 +280,7 @@ def test_bare_ipcjax_prints_usage_and_help_shows_defaults():
     bare = cli()
     assert bare.returncode == 2 and "usage: ipcjax" in bare.stderr and "simulate" in bare.stderr
     sweep_help = cli("sweep", "--help").stdout
-    assert "(default: 1024)" in sweep_help and "--overwrite" in sweep_help
+    assert "(default: devices x lane width" in sweep_help and "--overwrite" in sweep_help
     assert "``" not in cli("--help").stdout
 
 

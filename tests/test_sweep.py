@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pandas as pd
 import pytest
@@ -311,7 +312,12 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
         timeout=60,
     )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert json.loads((out / "manifest.json").read_text())["chunk_size"] == 1024
+    # the default chunk: one lane block per device (2 x 1024 on two CPU cores)
+    from ipcjax.sweep.engine import sweep_lanes
+
+    devices = jax.local_devices()
+    expected = len(devices) * sweep_lanes(devices)
+    assert json.loads((out / "manifest.json").read_text())["chunk_size"] == expected
 
 
 def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):

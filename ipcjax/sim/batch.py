@@ -40,7 +40,7 @@ __all__ = [
     "batch_metrics",
 ]
 
-# Lane-block width per platform. On a CPU a step is about 80 small XLA kernels, each with a
+# Lane-block width per platform. On a CPU a step is about 40-50 small XLA kernels, each with a
 # fixed dispatch cost, so wide blocks pay: 1 024 lanes run 1.3-1.6x faster than 128 on the
 # 2-core CI machine (docs/performance.md). A few thousand fill a GPU.
 LANES = {"cpu": 1024, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
