@@ -75,6 +75,7 @@ def test_bad_input_exits_2_with_one_line(args, fragment):
     assert len(lines) == 1 and fragment in lines[0], out.stderr
 
 
+@pytest.mark.slow  # 12 s; CI runs the slow tests
 def test_set_changes_the_rollout_like_the_convenience_flag():
     a = run("simulate", "--controller", "hnftsm", "--T", "1", "--json", "--mass-scale", "2")
     b = run("simulate", "--controller", "hnftsm", "--T", "1", "--json", "--set", "mass_scale=2")

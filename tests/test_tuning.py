@@ -83,7 +83,10 @@ def test_cvar_is_the_mean_of_the_worst_share():
     assert float(population(c, "cvar", 0.95)) == 9.0  # at least one
 
 
-@pytest.mark.parametrize("controller", ["hnftsm", "elm-hnftsm"])
+@pytest.mark.parametrize(
+    "controller",
+    ["hnftsm", pytest.param("elm-hnftsm", marks=pytest.mark.slow)],  # 13 s each
+)
 @pytest.mark.parametrize("kind", ["mean", "cvar"])
 def test_objective_gradient_matches_central_differences_for_every_free_gain(controller, kind):
     train = _train(controller)
@@ -211,6 +214,7 @@ values = [1.0, 2.0]
 """
 
 
+@pytest.mark.slow  # 20 s; CI runs the slow tests
 def test_tune_cli_writes_gains_that_reproduce_the_heldout_rows(tmp_path):
     cfg = tmp_path / "tiny.toml"
     cfg.write_text(TINY)

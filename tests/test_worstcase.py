@@ -98,6 +98,7 @@ def test_critical_mass_scale_agrees_with_a_fine_grid_scan():
     assert grid[first - 1] - resolution <= s["critical"] <= grid[first] + resolution
 
 
+@pytest.mark.slow  # 14 s; CI runs the slow tests
 def test_critical_values_per_seed_and_the_other_direction():
     df = critical_values(
         "elm-hnftsm",
