@@ -163,13 +163,17 @@ def numba_rate(controller, batch, n=1000, repeats=3) -> float:
     g, a = _features(batch)
     e = controller.startswith("elm")
     numba_loop.rollout(10, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)  # compile
-    run = lambda: numba_loop.rollout(n, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)  # noqa: E731
+
+    def run():
+        numba_loop.rollout(n, scales, np.full(batch, 3.0), 0.05, 0.1, g, a, e)
+
     return batch * n / _best(run, repeats)
 
 
 def single_latency(controller, T=10.0, repeats=5) -> tuple[float, float]:
     """``ipcjax.simulate`` of one rollout of ``T`` s after compilation: (s per call, the
     samples per second it runs)."""
+
     def one():  # simulate returns at once (JAX dispatches asynchronously): wait for it
         return jax.block_until_ready(ipcjax.simulate(controller, "shock", T=T).metrics)
 

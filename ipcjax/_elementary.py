@@ -10,15 +10,15 @@ Cephes' ``sinf``/``cosf``/``logf`` for float32.
 
 Accuracy (tested against NumPy in ``tests/test_elementary.py``):
 
-- :func:`sincos`: at most 2 ulp of the result's magnitude (absolute error
-  <= 2 eps max(|sin x|, 2^-10) ...) for ``|x| <= 1e5`` rad in float64 and
-  ``|x| <= 1e3`` rad in float32. The reduction ``x - k pi/2`` uses a three-part
-  Cody-Waite split of ``pi/2``; far beyond those ranges it loses accuracy gracefully
-  (the value stays in [-1, 1]), where a pendulum has long since failed (SPEC §2 fails a
+- :func:`sincos`: absolute error at most 1 eps for ``|x| <= 1e5`` rad in float64 and
+  ``|x| <= 1e3`` rad in float32 (measured: 0.5 and 0.8 eps), and at most 2 ulp of
+  ``sin x`` for ``|x| < 0.5``. The reduction ``x - k pi/2`` uses a three-part Cody-Waite
+  split of ``pi/2``, exact for ``|k| < 2^20`` in float64; beyond the tested ranges the
+  accuracy is not checked, and a pendulum there has long since failed (SPEC §2 fails a
   rollout at ``|theta| > theta_fail``). Non-finite input gives ``nan``.
-- :func:`log`: at most 2 ulp for positive normal numbers; ``log(0) = -inf``,
-  ``log(inf) = inf``, ``nan`` for negative or ``nan`` input. Subnormal input is not
-  needed here (callers take logs of ``|e|`` and clamp at the smallest normal).
+- :func:`log`: at most 2 ulp for positive normal numbers (measured: 1 ulp);
+  ``log(0) = -inf``, ``log(inf) = inf``, ``nan`` for negative or ``nan`` input.
+  Subnormal input counts as 0 (XLA:CPU flushes subnormals to zero).
 
 Derivatives are JAX's own through the arithmetic (so they agree with ``cos``, ``-sin``
 and ``1/x`` to the same accuracy); callers that need a rule at a singular point define it

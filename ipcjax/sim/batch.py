@@ -44,8 +44,7 @@ __all__ = [
 # fixed dispatch cost, so wide blocks pay: 1 024 lanes run 1.3-1.6x faster than 128 on the
 # 2-core CI machine (docs/performance.md). A few thousand fill a GPU.
 LANES = {"cpu": 1024, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
-
-
+# Rollouts whose initial carries are computed together (see block_metrics).
 _INIT_GROUP = 128
 
 

@@ -64,7 +64,7 @@ class SimConfig:
             one more forward pass of compute. Forward values are unchanged.
         surrogates: also accumulate the smooth surrogate metrics (soft maximum, failure
             barrier, smooth chattering, settling centroid) that gradient-based tools
-            optimise; off, they are ``nan`` and a step costs about 5 % less.
+            optimise; off, they are ``nan`` and not computed.
     """
 
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
