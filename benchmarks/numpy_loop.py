@@ -202,6 +202,10 @@ def rollout(
         ok = np.all(np.isfinite(new), axis=0) & (np.abs(new[2]) <= theta_fail)
         fails = alive & ~ok
         failure_time = np.where(fails, t + dt, failure_time)
+        for key, v in (("x", new[0]), ("th", new[2])):  # the failing sample's finite peaks
+            with np.errstate(invalid="ignore"):
+                counted = fails & np.isfinite(v)
+                peaks[key] = np.where(counted, np.maximum(peaks[key], np.abs(v)), peaks[key])
         keep = ~alive | fails
         x = np.where(keep, x, new)
         if elm:

@@ -27,6 +27,8 @@ __all__ = [
     "Range",
     "Constraint",
     "ParamSpec",
+    "PLAUSIBLE_MAGNITUDE",
+    "plausible_default",
     "param",
     "positive",
     "nonnegative",
@@ -58,6 +60,8 @@ class Range:
             lo = v > self.low if self.low_open else v >= self.low
             open_high = self.high_open and not (self.allow_inf and self.high == math.inf)
             hi = v < self.high if open_high else v <= self.high
+            if self.allow_inf:  # inf is a switch (x_fail = inf: never), whatever the bounds
+                hi = hi | np.isposinf(v)
             finite = ~np.isnan(v) if self.allow_inf else np.isfinite(v)
         return finite & lo & hi
 
@@ -72,7 +76,8 @@ class Range:
         if math.isinf(self.low):
             return f"{'<' if self.high_open else '<='} {self.high:g}{u}{note}"
         left, right = "(" if self.low_open else "[", ")" if self.high_open else "]"
-        return f"in {left}{self.low:g}, {self.high:g}{right}{u}{note}"
+        inf = " (or inf)" if self.allow_inf else ""
+        return f"in {left}{self.low:g}, {self.high:g}{right}{u}{inf}{note}"
 
 
 def positive(note: str = "", allow_inf: bool = False) -> Range:
@@ -91,18 +96,53 @@ def finite(note: str = "") -> Range:
     return Range(note=note)
 
 
+# Where no plausible range is declared: magnitudes up to 10^6 in the declared unit.
+PLAUSIBLE_MAGNITUDE = 1e6
+
+
 @dataclasses.dataclass(frozen=True)
 class ParamSpec:
-    """What a parameter field declares."""
+    """What a parameter field declares: ``range`` is where the model is defined (a mass
+    must be > 0); ``plausible`` is where a robustness question lives (a mass scale of
+    10^308 is a typo), refused at the boundary unless the user widens it explicitly."""
 
     unit: str
     doc: str
     range: Range
+    plausible: Range
 
 
-def param(default, unit: str, doc: str, range: Range | None = None):
-    """A dataclass field declaring a traced parameter (``unit`` may be ``""``)."""
-    spec = ParamSpec(unit=unit, doc=doc, range=range or finite())
+def plausible_default(range: Range) -> Range:
+    """``range`` cut to magnitudes of at most :data:`PLAUSIBLE_MAGNITUDE`."""
+    low = max(range.low, -PLAUSIBLE_MAGNITUDE)
+    high = min(range.high, PLAUSIBLE_MAGNITUDE)
+    return Range(
+        low=low,
+        high=high,
+        low_open=range.low_open and low == range.low,
+        high_open=range.high_open and high == range.high,
+        allow_inf=range.allow_inf,  # inf is a switch (x_fail = inf: never), not a magnitude
+    )
+
+
+def param(
+    default,
+    unit: str,
+    doc: str,
+    range: Range | None = None,
+    plausible: tuple[float, float] | None = None,
+):
+    """A dataclass field declaring a traced parameter (``unit`` may be ``""``).
+
+    ``plausible``: the closed interval ``(low, high)`` where a study of this number makes
+    sense (default: ``range`` cut to magnitudes <= :data:`PLAUSIBLE_MAGNITUDE`).
+    """
+    range = range or finite()
+    if plausible is None:
+        sensible = plausible_default(range)
+    else:
+        sensible = Range(low=plausible[0], high=plausible[1], low_open=False, high_open=False)
+    spec = ParamSpec(unit=unit, doc=doc, range=range, plausible=sensible)
     return dataclasses.field(default=default, metadata={"param": spec})
 
 
@@ -141,8 +181,8 @@ def is_concrete(value) -> bool:
 
 def format_value(value) -> str:
     arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        return f"{float(arr):g}"
+    if arr.size == 1:
+        return f"{float(arr.ravel()[0]):g}"
     return np.array2string(arr.ravel()[:3], precision=6)
 
 

@@ -52,6 +52,9 @@ def gains_from_values(controller: str, values: dict[str, float], where: str = ""
         raise BadInput(f"{where}{exc}") from None
 
 
+_TOP_KEYS = {"controller", "gains", "provenance"}  # what write_gains writes
+
+
 def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, dict[str, float]]:
     """``(controller, {"gains.<field>": value})`` from a gains file, checked.
 
@@ -71,6 +74,12 @@ def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, di
         raise BadInput(f"{where}malformed JSON: {exc}") from None
     if not isinstance(raw, dict) or not isinstance(raw.get("gains"), dict):
         raise BadInput(f'{where}must be an object with "controller" and a "gains" object')
+    unknown = sorted(set(raw) - _TOP_KEYS)
+    if unknown:  # a typo ("gain", "controler") would otherwise be dropped without a word
+        raise BadInput(
+            f"{where}unknown key {unknown[0]!r}: a gains file holds "
+            f"{', '.join(repr(k) for k in sorted(_TOP_KEYS))}"
+        )
     name = raw.get("controller")
     if not isinstance(name, str):
         raise BadInput(f'{where}"controller" must name a controller')

@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as ds
 
-from ipcjax.control.registry import option_names, spec_label
+from ipcjax.control.registry import entry, option_names, registered, spec_label
 from ipcjax.figures.sweep import write_figures
 from ipcjax.sweep.stats import SUMMARY_METRICS, robustness_margin, summarize, worst_rollouts
 from ipcjax.sweep.store import rollouts_dataset
@@ -78,19 +78,33 @@ def _read_groups(path: Path, axes: list[str]):
     return keys, dataset, frames
 
 
+def _interval(r) -> str:
+    """``[lo, hi]`` of the median's 95 % interval, ``[n/a]`` where it does not exist."""
+    lo, hi = r.rms_theta_median_ci_lo, r.rms_theta_median_ci_hi
+    if pd.isna(lo) and pd.isna(hi):
+        return "[n/a]"
+    return f"[{number_text(lo)}, {number_text(hi)}]"
+
+
 def summary_markdown(summary, margins, design, n, keys) -> str:
     axes = [a["name"] for a in design["axes"]]
 
     def name(r) -> str:
         return spec_label(r["controller"], {k: r[k] for k in keys[1:]})
 
+    keyed = [c for c in design["controllers"] if c in registered() and entry(c).uses_key]
+    seeds = (
+        f"{design['seeds']} ELM seeds per point for {', '.join(keyed)} (the other "
+        "controllers: one rollout per point)"
+        if keyed
+        else "one rollout per point (no controller here draws random ELM features)"
+    )
     lines = [
         f"# Sweep summary: {n} rollouts",
         "",
         f"Scenario '{design['scenario']}', axes {', '.join(axes)}, design "
         f"'{design['kind']}', T = {design['T']:g} s, dt = {design['dt']:g} s, "
-        f"{design['seeds']} ELM seeds per point (controllers without an ELM: one "
-        "rollout per point). Quantiles over the rollouts that did not fail; failure "
+        f"{seeds}. Quantiles over the rollouts that did not fail; failure "
         "rate with a 95 % Wilson interval; 95 % interval of the median from order "
         "statistics. Settling of the angle (band 0.005 rad) over the rollouts that did "
         "not fail: 'not settled' is the fraction of them still outside the band at T "
@@ -106,8 +120,7 @@ def summary_markdown(summary, margins, design, n, keys) -> str:
         lines.append(
             f"| {name(r)} | {r.n_rollouts} | {r.n_failed} | {r.failure_rate:.3f} "
             f"[{r.failure_rate_lo:.3f}, {r.failure_rate_hi:.3f}] | "
-            f"{number_text(r.rms_theta_median)} "
-            f"[{number_text(r.rms_theta_median_ci_lo)}, {number_text(r.rms_theta_median_ci_hi)}] | "
+            f"{number_text(r.rms_theta_median)} {_interval(r)} | "
             f"{number_text(r.rms_theta_q25)} - {number_text(r.rms_theta_q75)} | "
             f"{number_text(r.rms_x_median)} | "
             f"{number_text(r.control_energy_median)} | {number_text(r.not_settled_fraction, 3)} | "
@@ -117,7 +130,9 @@ def summary_markdown(summary, margins, design, n, keys) -> str:
         "",
         "n/a: no value exists (every rollout failed, so there is no survivor to take a "
         "quantile of; or half or more never settled, so the median settling time is "
-        "beyond T).",
+        "beyond T). An interval [n/a]: fewer than 6 rollouts survived, too few for a "
+        "distribution-free 95 % interval of the median. A failed rollout's values are not "
+        "in these columns (its RMS would cover only the samples before it failed).",
         "",
         "Robustness margin: the largest tested value up to which the failure rate "
         "stays <= 5 % (walking up from the smallest tested value). A margin of n/a "

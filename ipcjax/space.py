@@ -19,6 +19,9 @@ or a batch (a sweep sets whole columns at once).
 
 from __future__ import annotations
 
+import builtins
+import contextlib
+import contextvars
 import dataclasses
 import difflib
 from collections.abc import Mapping
@@ -33,7 +36,18 @@ from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import Scenario
 from ipcjax.sim.params import Settling, SimParams, Surrogates
 
-__all__ = ["ParamInfo", "names", "info", "label", "get", "set", "update", "default_params"]
+__all__ = [
+    "ParamInfo",
+    "names",
+    "info",
+    "label",
+    "get",
+    "set",
+    "update",
+    "check_distinct",
+    "implausible_allowed",
+    "default_params",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,10 +62,29 @@ class ParamInfo:
     group: str  # plant | gains | scenario | sample | limits | settling | surrogate | derived
     path: tuple[str, ...]  # attributes from SimParams to the leaf; () for a derived name
     sets: tuple[str, ...] = ()  # a derived name: the names it sets
+    plausible: Range | None = None  # where a study makes sense (None: all of ``range``)
 
     @property
     def allowed(self) -> str:
         return self.range.text(self.unit)
+
+    def check(self, value, label: str | None = None) -> None:
+        """Refuse a concrete ``value`` (or batch) outside ``range``, or outside
+        ``plausible`` unless :func:`implausible_allowed` is on; one line naming both."""
+        check(label or self.name, value, self.range.contains, self.allowed)
+        self.check_plausible(value, label)
+
+    def check_plausible(self, value, label: str | None = None) -> None:
+        """The ``plausible`` half of :meth:`check`."""
+        if self.plausible is not None and not _ALLOW_IMPLAUSIBLE.get():
+            check(
+                label or self.name,
+                value,
+                self.plausible.contains,
+                f"{self.plausible.text(self.unit)}, the plausible range of {self.name} "
+                f"(widen it with --allow-implausible, or allow_implausible = true in a "
+                f"design file, to anything {self.allowed})",
+            )
 
     @property
     def label(self) -> str:
@@ -65,7 +98,14 @@ def _group(cls, group: str, path: tuple[str, ...]) -> dict[str, ParamInfo]:
     for field, spec in param_specs(cls).items():
         name = cls.prefix + field
         out[name] = ParamInfo(
-            name, spec.unit, defaults[field], spec.range, spec.doc, group, path + (field,)
+            name,
+            spec.unit,
+            defaults[field],
+            spec.range,
+            spec.doc,
+            group,
+            path + (field,),
+            plausible=spec.plausible,
         )
     return out
 
@@ -80,8 +120,25 @@ _DERIVED = {
         "derived",
         (),
         sets=("cart_mass_scale", "pole_mass_scale"),
+        plausible=Range(1e-2, 1e2, low_open=False, high_open=False),
     )
 }
+
+# Off: values outside a name's plausible range are refused (see ParamInfo.check).
+_ALLOW_IMPLAUSIBLE: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "ipcjax_allow_implausible", default=False
+)
+
+
+@contextlib.contextmanager
+def implausible_allowed(allow: bool = True):
+    """Inside, :func:`set` accepts any value in a name's ``range``, not only its
+    ``plausible`` one: for a user who means a mass scale of 10^4."""
+    token = _ALLOW_IMPLAUSIBLE.set(bool(allow) or _ALLOW_IMPLAUSIBLE.get())
+    try:
+        yield
+    finally:
+        _ALLOW_IMPLAUSIBLE.reset(token)
 
 
 def _common() -> dict[str, ParamInfo]:
@@ -208,12 +265,28 @@ def set(params: SimParams, name: str, value, label: str | None = None) -> SimPar
     """
     i = _resolve(params, name)
     if is_concrete(value):
-        check(label or name, value, i.range.contains, i.allowed)
+        i.check(value, label)
     if i.sets:
         for n in i.sets:
             params = set(params, n, value, label or name)
         return params
     return _replace(params, i.path, value)
+
+
+def check_distinct(names, labels: Mapping[str, str] | None = None) -> None:
+    """Refuse two names that set the same number (``mass_scale`` with
+    ``cart_mass_scale``): which one wins would depend on their order.
+    ``labels``: name -> what the user typed, for the message."""
+    labels = labels or {}
+    names = list(names)
+    for k, a in enumerate(names):
+        for b in names[k + 1 :]:
+            common = builtins.set(info(a).sets or (a,)) & builtins.set(info(b).sets or (b,))
+            if common:
+                raise BadInput(
+                    f"{labels.get(a, a)} and {labels.get(b, b)} both set "
+                    f"{sorted(common)[0]}: use one"
+                )
 
 
 def update(params: SimParams, values: Mapping[str, object], labels=None) -> SimParams:

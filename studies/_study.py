@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 import time
+from pathlib import Path
 
-from ipcjax.cli._common import Parser, file_error, positive_int
+from ipcjax.cli._common import Parser, file_error, first_paragraph, positive_int
 
 # `import ipcjax` makes one XLA host device per core, so a sweep fills every core.
 
 
-def run(description: str, name: str, make_design, argv=None) -> int:
-    """``make_design(full: bool, args) -> SweepDesign``; returns an exit status."""
-    parser = Parser(prog=name, description=description)
-    parser.add_argument("--full", action="store_true", help="the large version")
-    parser.add_argument(
-        "--out",
-        default=f"results/{name}",
-        help="output folder (a rerun replaces the study's earlier results there)",
+def _parser(doc: str, name: str, variants=()) -> Parser:
+    where = (
+        f"one subfolder per variant ({', '.join(variants)}); a rerun replaces them"
+        if variants
+        else "a rerun replaces the study's earlier results there"
     )
+    parser = Parser(prog=f"python studies/{name}.py", description=first_paragraph(doc))
+    parser.add_argument("--full", action="store_true", help="the large version")
+    parser.add_argument("--out", default=f"results/{name}", help=f"output folder ({where})")
     parser.add_argument(
         "--chunk-size",
         type=positive_int,
@@ -30,28 +33,55 @@ def run(description: str, name: str, make_design, argv=None) -> int:
         "--resume", action="store_true", help="continue an interrupted run: keep finished chunks"
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def run(doc: str, name: str, make_design, argv=None) -> int:
+    """``make_design(full: bool, args) -> SweepDesign``; returns an exit status."""
+    args = _parser(doc, name).parse_args(argv)
+    return _run_one(name, make_design, args, Path(args.out), argv)
+
+
+def run_variants(doc: str, name: str, variants, make_design, argv=None) -> int:
+    """Run ``make_design(variant, full, args)`` for each variant into ``OUT/variant``
+    (``OUT`` from ``--out``, default ``results/name``); stops at the first failing one."""
+    args = _parser(doc, name, variants).parse_args(argv)
+    for variant in variants:
+        status = _run_one(
+            f"{name}/{variant}",
+            lambda full, a, v=variant: make_design(v, full, a),
+            args,
+            Path(args.out) / variant,
+            argv,
+        )
+        if status:
+            return status
+    return 0
+
+
+def _run_one(name: str, make_design, args, out: Path, argv) -> int:
     import pyarrow.parquet as pq
 
     from ipcjax.report import write_report
     from ipcjax.sweep.engine import run_sweep
-    from ipcjax.sweep.interrupt import Interrupted
+    from ipcjax.sweep.interrupt import Interrupted, terminate_like_ctrl_c
     from ipcjax.sweep.store import rollouts_dataset
 
+    terminate_like_ctrl_c()
     try:
         design = make_design(args.full, args)
         start = time.perf_counter()
         run_sweep(
             design,
-            args.out,
+            out,
             chunk_size=args.chunk_size,
             resume=args.resume,
             overwrite=not args.resume,  # a study's folder is its own: a rerun replaces it
             quiet=args.quiet,
             load=False,
         )
-        print(write_report(args.out))
-        path, meta = rollouts_dataset(args.out)
+        print(write_report(out))
+        path, meta = rollouts_dataset(out)
         n = pq.ParquetFile(path).metadata.num_rows
     except ValueError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
@@ -60,33 +90,22 @@ def run(description: str, name: str, make_design, argv=None) -> int:
         print(f"{name}: error: {file_error(exc)}", file=sys.stderr)
         return 2
     except Interrupted as exc:
-        exc.resume_hint = f"python {sys.argv[0]} {' '.join(argv or sys.argv[1:])} --resume"
-        print(f"{name}: {exc}", file=sys.stderr)
+        again = [a for a in (sys.argv[1:] if argv is None else argv) if a != "--resume"]
+        exc.resume_hint = f"python {sys.argv[0]} {' '.join(again + ['--resume'])}"
+        exc.done_hint = (
+            f"rollouts.parquet is complete; make the report with: ipcjax summarize {out}"
+        )
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        if exc.in_flight:  # a given-up chunk still runs on XLA's threads: do not wait for it
+            os._exit(exc.exit_status)
         return exc.exit_status
+    except KeyboardInterrupt as exc:  # SIGTERM too (terminate_like_ctrl_c)
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"{name}: interrupted by {signal.Signals(signum).name}", file=sys.stderr, flush=True)
+        os._exit(128 + signum)  # see ipcjax.cli._exit_now: no teardown under a running XLA
     print(
         f"{n} rollouts in {time.perf_counter() - start:.1f} s on "
         f"{meta['versions']['devices']} {meta['versions']['platform']} device(s); "
-        f"wrote {args.out}/ (rollouts.parquet, summary.csv/.md, figures/)"
+        f"wrote {out}/ (rollouts.parquet, summary.csv/.md, figures/)"
     )
-    return 0
-
-
-def run_variants(description: str, name: str, variants, make_design, argv=None) -> int:
-    """Run ``make_design(variant, full, args)`` for each variant into ``OUT/variant``
-    (``OUT`` from ``--out``, default ``results/name``); stops at the first failing one."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parent = f"results/{name}"
-    if "--out" in argv and argv.index("--out") + 1 < len(argv):
-        i = argv.index("--out")
-        parent = argv[i + 1]
-        argv = argv[:i] + argv[i + 2 :]
-    for variant in variants:
-        status = run(
-            description,
-            f"{name}/{variant}",
-            lambda full, args, v=variant: make_design(v, full, args),
-            argv + ["--out", f"{parent}/{variant}"],
-        )
-        if status:
-            return status
     return 0

@@ -33,6 +33,4 @@ def design(which: str, full: bool, args) -> SweepDesign:
 
 
 if __name__ == "__main__":
-    sys.exit(
-        run_variants(__doc__.splitlines()[0], "disturbance_sweep", ("shock", "periodic"), design)
-    )
+    sys.exit(run_variants(__doc__, "disturbance_sweep", ("shock", "periodic"), design))

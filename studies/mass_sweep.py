@@ -28,4 +28,4 @@ def design(full: bool, args) -> SweepDesign:
 
 
 if __name__ == "__main__":
-    sys.exit(run(__doc__.splitlines()[0], "mass_sweep", design))
+    sys.exit(run(__doc__, "mass_sweep", design))

@@ -27,7 +27,7 @@ def design(scenario: str, full: bool, args) -> SweepDesign:
 if __name__ == "__main__":
     sys.exit(
         run_variants(
-            __doc__.splitlines()[0],
+            __doc__,
             "seed_sweep",
             ("nominal", "uncertainty", "shock", "periodic"),
             design,

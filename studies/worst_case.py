@@ -5,7 +5,8 @@
 1. Worst case inside the paper's uncertainty set (mass x0.25-x4, a 0-10 N shock of
    0.2-1.5 s at 1-8 s, a 0-2 N sinusoid of 0.5-6 rad/s, theta0 within 0.1 rad; 10 s), by
    gradient ascent on the soft maximum of |theta| plus the failure barrier, against
-   Latin-hypercube Monte Carlo at the same cost (a gradient evaluation = 8 rollouts), for
+   two baselines at the same cost (a gradient evaluation = 8 rollouts): Latin-hypercube
+   Monte Carlo, and the box's 2^d corners followed by Latin-hypercube points, for
    ``--seeds`` search seeds. The ELM controllers never fail there, so they are searched
    again in a wider box with the pendulum length off by x0.5-x2.2 (the controller keeps
    the nominal length), where failures are rare.
@@ -30,8 +31,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from ipcjax.cli._common import Parser, positive_int  # noqa: E402
+from ipcjax.cli._common import Parser, first_paragraph, positive_int  # noqa: E402
 from ipcjax.control import CONTROLLERS  # noqa: E402
+from ipcjax.figures import save_figure  # noqa: E402
 from ipcjax.figures.worstcase import critical_figure  # noqa: E402
 from ipcjax.sensitivity import Input  # noqa: E402
 from ipcjax.sweep.design import Axis, SweepDesign  # noqa: E402
@@ -87,7 +89,7 @@ def _fmt_mass(row) -> str:
 
 
 def main(argv=None) -> int:
-    ap = Parser(prog="worst_case", description=__doc__.splitlines()[0])
+    ap = Parser(prog="python studies/worst_case.py", description=first_paragraph(__doc__))
     ap.add_argument("--starts", type=positive_int, default=8, help="gradient starts per search")
     ap.add_argument("--steps", type=positive_int, default=10, help="Adam steps per start")
     ap.add_argument("--seeds", type=positive_int, default=2, help="search seeds per controller")
@@ -127,7 +129,7 @@ def main(argv=None) -> int:
     critical = pd.DataFrame(rows)
     critical.to_csv(out / "critical_mass.csv", index=False)
     fig = critical_figure(critical[critical.critical.notna()])
-    fig.savefig(out / "critical_mass.png", dpi=120)
+    save_figure(fig, out / "critical_mass.png")
     plt.close(fig)
 
     print("boundaries", flush=True)
@@ -158,7 +160,7 @@ def _summary(comparison, critical, args, seconds) -> str:
         "an ordinary 10 s rollout. Severity: max |theta| over the horizon (a failure ranks "
         "first, earliest first). Equal cost: a gradient evaluation counts as 8 rollouts.",
         "",
-        "## Worst case found, gradient ascent against Monte Carlo at equal cost",
+        "## Worst case found: gradient ascent, Monte Carlo and the box's corners at equal cost",
         "",
         "| controller | box | search seed | method | rollouts | worst (confirmed) | failing "
         "points (distinct) | rollouts to first failure |",

@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from timeouts import scaled
 
 ROOT = Path(__file__).parents[1]
 
@@ -16,7 +17,7 @@ def test_throughput_smoke_run_checks_its_baselines_and_writes_its_table(tmp_path
         [sys.executable, str(ROOT / "benchmarks" / "throughput.py"), "--smoke", "--out", str(out)],
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=scaled(900),
     )
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text()
@@ -34,7 +35,7 @@ def test_scale_smoke_run_measures_every_phase(tmp_path):
         + ["--out", str(out)],
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=scaled(900),
     )
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text()

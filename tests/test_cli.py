@@ -1,15 +1,19 @@
 """The command line, run as a user runs it: a subprocess, exit codes, one-line errors."""
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+from inprocess import cli_here
+from timeouts import scaled
 
 
 def run(*args):
     return subprocess.run(
-        [sys.executable, "-m", "ipcjax", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "ipcjax", *args], capture_output=True, text=True, timeout=scaled(300)
     )
 
 
@@ -106,6 +110,8 @@ def test_params_lists_every_traced_number_with_unit_default_and_range():
                 assert float(space.get(params, name)) == i.default
     k1 = next(r for r in rows if r["name"] == "gains.k1" and r["controller"] == "hnftsm")
     assert k1["unit"] == "m/s^2" and k1["default"] == 10.0 and k1["allowed"].startswith("> 0")
+    ms = next(r for r in rows if r["name"] == "mass_scale")
+    assert ms["plausible"] == "in [0.01, 100] x nominal"
     table = run("params", "--controller", "lqr")
     assert table.returncode == 0 and "gains.q_theta" in table.stdout
     assert not any(line.strip().startswith("gains.k1 ") for line in table.stdout.splitlines())
@@ -118,7 +124,46 @@ def test_params_lists_every_traced_number_with_unit_default_and_range():
     ids=lambda c: " ".join(c) or "ipcjax",
 )
 def test_every_help_text_prints_and_exits_0(command):
-    """``--help`` is the first thing a new user types (it once crashed on a '%')."""
-    out = run(*command, "--help")
+    """``--help`` is the first thing a new user types (it once crashed on a '%'; that one
+    runs as a new process, the others in this one)."""
+    out = (run if command == ["simulate"] else cli_here)(*command, "--help")
     assert out.returncode == 0, out.stderr[-2000:]
     assert "usage:" in out.stdout and "Traceback" not in out.stderr
+
+
+STUDIES = ["mass_sweep", "seed_sweep", "disturbance_sweep", "table3", "tune_gains", "worst_case"]
+
+
+@pytest.mark.parametrize("study", STUDIES)
+def test_a_study_help_names_its_command_and_ends_its_sentence(study):
+    """The description is the docstring's first paragraph, whole (it was cut at the first
+    line), and the program name is the command to type (not "seed_sweep/nominal")."""
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, str(root / "studies" / f"{study}.py"), "--help"],
+        capture_output=True,
+        text=True,
+        timeout=scaled(120),
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: python studies/{study}.py")
+    description = out.stdout.split("\n\n")[1]
+    assert description.rstrip().endswith((".", "?")), description
+
+
+def test_plain_text_output_keeps_names_apart_from_values():
+    out = run("simulate", "--controller", "elm-hnftsm", "--T", "0.2")
+    assert out.returncode == 0, out.stderr
+    for line in out.stdout.splitlines()[1:]:
+        assert re.match(r"^  \S+ {2,}\S", line), line
+    assert "soft_max_abs_theta" not in out.stdout  # not computed in a plain rollout
+
+
+def test_boundary_prints_n_a_not_none(tmp_path):
+    """No failure inside the range: the critical value does not exist (was `None`)."""
+    out = run(
+        "boundary", "--controller", "lqr", "--param", "shock_amplitude", "--range", "0:0.01",
+        "--T", "0.2", "--seeds", "1", "--out", tmp_path / "b",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "None" not in out.stdout and "n/a" in out.stdout

@@ -8,6 +8,7 @@ import sys
 
 import pandas as pd
 import pytest
+from timeouts import scaled
 
 from ipcjax.sweep.engine import read_rollouts
 
@@ -68,19 +69,22 @@ def test_two_processes_on_localhost_equal_one(tmp_path):
         )
         for i in range(2)
     ]
-    outs = [p.communicate(timeout=600) for p in procs]
+    outs = [p.communicate(timeout=scaled(600)) for p in procs]
     for p, (_, e) in zip(procs, outs, strict=True):
         assert p.returncode == 0, e[-2000:]
     assert "process 1: chunks written" in outs[1][0]
     two, meta = read_rollouts(tmp_path / "two")
     assert meta["versions"]["processes"] == 2
-    one = subprocess.run(_sweep(cfg, tmp_path / "one"), capture_output=True, text=True, timeout=600)
+    one = subprocess.run(
+        _sweep(cfg, tmp_path / "one"), capture_output=True, text=True, timeout=scaled(600)
+    )
     assert one.returncode == 0, one.stderr
     pd.testing.assert_frame_equal(two, read_rollouts(tmp_path / "one")[0])
     # each process wrote its own share of the 1 + 3 = 4 chunks
     assert len(list((tmp_path / "two" / "chunks").glob("*.parquet"))) == 4
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_distributed_options_are_checked(tmp_path):
     cfg = tmp_path / "d.toml"
     cfg.write_text(CONFIG)
@@ -101,7 +105,7 @@ def test_distributed_options_are_checked(tmp_path):
         ),
     ):
         r = subprocess.run(
-            _sweep(cfg, tmp_path / "x", *extra), capture_output=True, text=True, timeout=120
+            _sweep(cfg, tmp_path / "x", *extra), capture_output=True, text=True, timeout=scaled(120)
         )
         assert r.returncode == 2 and fragment in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1

@@ -1,12 +1,15 @@
 """Bad and edge inputs, interrupts and internal errors, run as a user runs them: a
 subprocess, its exit status, one line on stderr, no traceback, nothing left behind."""
 
+import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import jax
@@ -15,6 +18,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from inprocess import cli_here
+from timeouts import scaled
 
 import ipcjax
 from ipcjax.sim.loop import rollout
@@ -39,7 +44,7 @@ def cli(*args, cwd=None, env=None):
         [sys.executable, "-m", "ipcjax", *map(str, args)],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=scaled(300),
         cwd=cwd,
         env=env,
     )
@@ -109,14 +114,137 @@ PROBES = [
         "is a file, not a folder",
     ),
     ("summarize a missing folder", lambda d: ["summarize", d / "nope"], "no such file"),
+    (
+        "a plot file that is no image",
+        lambda d: ["simulate", "--plot", d / "out.txt"],
+        "'txt' is not an image format",
+    ),
+    (
+        "--learning-rate inf names the flag",
+        lambda d: ["tune", "--learning-rate", "inf"],
+        "--learning-rate = inf",
+    ),
+    (
+        "substeps count in the work limit",
+        lambda d: ["simulate", "--substeps", "100000000", "--T", "1"],
+        "1e+11 integration steps; at most 1e+09",
+    ),
+    (
+        "two names setting one mass",
+        lambda d: ["simulate", "--set", "mass_scale=2", "--set", "cart_mass_scale=3"],
+        "both set cart_mass_scale: use one",
+    ),
+    (
+        "a flag and --set for one name",
+        lambda d: ["simulate", "--mass-scale", "2", "--set", "mass_scale=3"],
+        "already set by --mass-scale",
+    ),
+    ("--set dt checked as --dt is", lambda d: ["simulate", "--set", "dt=0.0007"], "whole number"),
+    (
+        "--dt and --set dt disagree",
+        lambda d: ["simulate", "--set", "dt=0.002"] + ["--dt", "1e-3"],
+        "disagree",
+    ),
+    ("implausible mass scale", lambda d: ["simulate", "--mass-scale", "1e308"], "plausible range"),
+    (
+        "implausible axis value",
+        lambda d: ["sweep", config(d, values="[1.0, 1e308]"), "--out", d / "o"],
+        "axis mass_scale = 1e+308: must be in [0.01, 100]",
+    ),
+    (
+        "dt as a sweep axis",
+        lambda d: [
+            "sweep",
+            config(
+                d, text=SMALL.format(T="0.05", values="[1e-3, 2e-3]").replace("mass_scale", "dt")
+            ),
+            "--out",
+            d / "o",
+        ],
+        "the design's own dt key",
+    ),
+    (
+        "a billion-row design",
+        lambda d: [
+            "sweep",
+            config(
+                d,
+                text='design = "random"\nn_points = 1000000000\nseeds = 16\nT = 0.001\n'
+                "[axes.mass_scale]\nlow = 0.5\nhigh = 2\n",
+            ),
+            "--out",
+            d / "o",
+            "--yes",
+        ],
+        "rollouts: the design's row table needs about",
+    ),
+    (
+        "a box beyond the failure angle at its corner",
+        lambda d: ["worst-case", "--controller", "hnftsm", "--box", _box(d, "theta0", -2, 2)],
+        "box corner theta0 = -2: the initial state must be inside",
+    ),
+    (
+        "worst-case into a file",
+        lambda d: [
+            "worst-case",
+            "--controller",
+            "hnftsm",
+            "--box",
+            _box(d, "mass_scale", 0.5, 2),
+            "--out",
+            _file(d),
+        ],
+        "is a file, not a folder",
+    ),
+    (
+        "boundary --range2 alone",
+        lambda d: [
+            "boundary",
+            "--controller",
+            "hnftsm",
+            "--param",
+            "mass_scale",
+            "--range2",
+            "1:2",
+        ],
+        "--range2 needs --param2",
+    ),
+    (
+        "boundary range corner outside the failure angle",
+        lambda d: ["boundary", "--controller", "hnftsm", "--param", "theta0", "--range=-2:2"],
+        "range corner theta0 = -2",
+    ),
 ]
+
+
+def _box(folder: Path, name, low, high) -> Path:
+    path = folder / "box.toml"
+    path.write_text(f"[{name}]\nlow = {low}\nhigh = {high}\n")
+    return path
+
+
+def _file(folder: Path) -> Path:
+    path = folder / "a_file"
+    path.write_text("")
+    return path
+
+
+# A few probes run as a user runs them (a new process each); the rest in this process,
+# which gives the same status and message in a tenth of the time.
+AS_A_USER = {
+    "theta0 just beyond",
+    "sweep value inf",
+    "implausible mass scale",
+    "a plot file that is no image",
+}
 
 
 @pytest.mark.parametrize("name,argv,fragment", PROBES, ids=[p[0] for p in PROBES])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, name, argv, fragment):
     args = argv(tmp_path)
     before = set(tmp_path.rglob("*"))
-    assert_bad_input(cli(*args, cwd=tmp_path), fragment, tmp_path, before)
+    run = cli if name in AS_A_USER else cli_here
+    assert_bad_input(run(*args, cwd=tmp_path), fragment, tmp_path, before)
 
 
 def _parquet_without(tmp_path, drop=None, meta=True):
@@ -148,15 +276,16 @@ def _small_dict(**kw):
 def test_summarize_refuses_foreign_or_incomplete_tables(tmp_path, drop, meta, fragment):
     out = _parquet_without(tmp_path, drop, meta)
     before = set(tmp_path.rglob("*"))
-    assert_bad_input(cli("summarize", out), fragment, tmp_path, before)
+    assert_bad_input(cli_here("summarize", out), fragment, tmp_path, before)
 
 
 def test_summarize_of_a_damaged_file_names_it(tmp_path):
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "rollouts.parquet").write_bytes(b"junk")
-    assert_bad_input(cli("summarize", tmp_path / "x"), "not a readable Parquet file")
+    assert_bad_input(cli_here("summarize", tmp_path / "x"), "not a readable Parquet file")
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_a_folder_holding_a_sweep_needs_resume_or_overwrite(tmp_path):
     cfg = config(tmp_path)
     out = tmp_path / "o"
@@ -176,13 +305,13 @@ def test_a_design_past_a_million_rollouts_asks_for_yes(tmp_path):
     text += "T = 0.001\n[axes.mass_scale]\nlow = 0.5\nhigh = 2\n"
     cfg = config(tmp_path, text=text)
     before = set(tmp_path.rglob("*"))
-    r = cli("sweep", cfg, "--out", tmp_path / "o")
+    r = cli_here("sweep", cfg, "--out", tmp_path / "o")
     assert_bad_input(r, "1,500,000 rollouts", tmp_path, before)
     assert "--yes" in r.stderr
 
 
 def test_the_rollout_count_and_an_estimate_come_before_the_run(tmp_path):
-    r = cli("sweep", config(tmp_path), "--out", tmp_path / "o")
+    r = cli_here("sweep", config(tmp_path), "--out", tmp_path / "o")
     assert r.returncode == 0, r.stderr
     assert "sweep: 1 rollouts x 50 samples" in r.stderr and "about" in r.stderr
 
@@ -190,7 +319,7 @@ def test_the_rollout_count_and_an_estimate_come_before_the_run(tmp_path):
 def test_sobol_balance_warning_is_in_our_words(tmp_path):
     text = 'design = "sobol"\nn_points = 5\ncontrollers = ["hnftsm"]\nseeds = 1\nT = 0.01\n'
     text += "[axes.mass_scale]\nlow = 0.5\nhigh = 2\n"
-    r = cli("sweep", config(tmp_path, text=text), "--out", tmp_path / "o", "-q")
+    r = cli_here("sweep", config(tmp_path, text=text), "--out", tmp_path / "o", "-q")
     assert r.returncode == 0, r.stderr
     assert r.stderr.strip() == (
         "ipcjax: warning: Sobol: n_points = 5 is not a power of 2; balance is lost"
@@ -216,7 +345,7 @@ sys.exit(main(sys.argv[2:]))
 """
 
 
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", [pytest.param("SIGINT", marks=pytest.mark.slow), "SIGTERM"])
 def test_an_interrupt_saves_the_chunks_and_prints_the_resume_command(tmp_path, sig):
     cfg = config(tmp_path, values="[0.5, 0.75, 1.0, 1.5, 2.0, 3.0]")
     out = tmp_path / "o"
@@ -226,7 +355,7 @@ def test_an_interrupt_saves_the_chunks_and_prints_the_resume_command(tmp_path, s
         [sys.executable, driver, sig, "sweep", cfg, "--out", out, "--chunk-size", "2", "-q"],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert r.returncode == 128 + getattr(signal, sig), r.stderr
     lines = r.stderr.strip().splitlines()
@@ -242,6 +371,87 @@ def test_an_interrupt_saves_the_chunks_and_prints_the_resume_command(tmp_path, s
     assert resumed.returncode == 0, resumed.stderr
     fresh = run_sweep(design_from_dict(_toml(cfg)), tmp_path / "fresh", chunk_size=2, quiet=True)
     pd.testing.assert_frame_equal(pd.read_parquet(out / "rollouts.parquet"), fresh)
+
+
+def test_sigterm_in_a_long_chunk_gives_it_up_within_seconds(tmp_path):
+    """One chunk of 2 048 rollouts x 2 000 s (hours of work): SIGTERM a second after the
+    announcement ends the run, with the message on its own line below the progress bar."""
+    text = 'controllers = ["hnftsm"]\nseeds = 1\nT = 2000\n'
+    cfg = config(tmp_path, text=text + "[axes.mass_scale]\nlow = 0.5\nhigh = 2\nnum = 2048\n")
+    log = (tmp_path / "log.txt").open("w+")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ipcjax", "sweep", cfg, "--out", tmp_path / "o", "--yes"],
+        stdout=subprocess.DEVNULL,
+        stderr=log,
+        text=True,
+    )
+    try:
+        for _ in range(600):  # the announcement comes once the design is checked
+            if proc.poll() is not None or "sweep: 2,048 rollouts" in Path(log.name).read_text():
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        status = proc.wait(timeout=scaled(120))  # the chunk alone would take minutes to hours
+    finally:
+        proc.kill()
+    text = Path(log.name).read_text()
+    assert status == 143, text
+    last = text.strip().splitlines()[-1]
+    assert last.startswith("ipcjax: interrupted by SIGTERM: 0 of 2048 rollouts saved"), text
+    assert "(the chunk in flight, 2048 rollouts, was given up)" in last
+    assert "Traceback" not in text
+    assert not list((tmp_path / "o" / "chunks").glob("*.parquet"))
+
+
+FINAL_DRIVER = """\
+import os, signal, sys
+import ipcjax.sweep.engine as engine
+from ipcjax.cli import main
+
+real = engine.write_final
+
+def interrupted_while_writing(*args, **kw):
+    os.kill(os.getpid(), signal.SIGTERM)  # arrives while the final table is written
+    return real(*args, **kw)
+
+engine.write_final = interrupted_while_writing
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_while_the_final_table_is_written_is_reported(tmp_path):
+    cfg = config(tmp_path, values="[0.5, 1.0, 2.0]")
+    out = tmp_path / "o"
+    driver = tmp_path / "driver.py"
+    driver.write_text(FINAL_DRIVER)
+    r = subprocess.run(
+        [sys.executable, driver, "sweep", cfg, "--out", out, "-q"],
+        capture_output=True,
+        text=True,
+        timeout=scaled(300),
+    )
+    assert r.returncode == 143, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "all 3 rollouts are saved" in lines[0], r.stderr
+    assert f"ipcjax summarize {out}" in lines[0]
+    assert pq.read_table(out / "rollouts.parquet").num_rows == 3  # written whole
+
+
+def test_sigterm_outside_a_sweep_is_a_message_and_143(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ipcjax", "simulate", "--T", "500", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)  # importing JAX and compiling: a phase outside any sweep
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=scaled(120))
+    if proc.returncode == 0:
+        pytest.skip("the rollout finished before the signal (a very fast machine)")
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "ipcjax: interrupted by SIGTERM", err
 
 
 def _toml(path):
@@ -277,11 +487,11 @@ def test_an_internal_error_says_so_and_keeps_the_traceback(tmp_path):
 
 
 def test_bare_ipcjax_prints_usage_and_help_shows_defaults():
-    bare = cli()
+    bare = cli_here()
     assert bare.returncode == 2 and "usage: ipcjax" in bare.stderr and "simulate" in bare.stderr
-    sweep_help = cli("sweep", "--help").stdout
+    sweep_help = cli_here("sweep", "--help").stdout
     assert "(default: devices x lane width" in sweep_help and "--overwrite" in sweep_help
-    assert "``" not in cli("--help").stdout
+    assert "``" not in cli_here("--help").stdout
 
 
 def test_a_start_outside_the_limits_is_refused_in_python():
@@ -317,11 +527,11 @@ def _figures_of(df, design, monkeypatch):
     return made
 
 
-def _rows(failed_where):
+def _rows(failed_where, masses=(0.25, 0.5, 1.0, 2.0, 4.0)):
     """A small two-axis table: hnftsm fails where ``failed_where(mass, amp)``, ELM never."""
     rows = []
     for c, seeds in (("hnftsm", [0]), ("elm-hnftsm", [0, 1])):
-        for m in (0.25, 0.5, 1.0, 2.0, 4.0):
+        for m in masses:
             for a in (0.0, 5.0, 10.0):
                 for s in seeds:
                     bad = c == "hnftsm" and failed_where(m, a)
@@ -402,3 +612,158 @@ def test_one_rollout_per_point_controllers_are_in_the_legend_too(monkeypatch):
     ]
     assert labels[0].startswith("hnftsm (2/5 failed; 1 rollout per point")
     assert labels[1].startswith("elm-hnftsm (0/10 failed")
+
+
+def _json_run(*args):
+    r = cli_here("simulate", *args, "--json")
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_set_dt_sets_the_sample_time_and_the_number_of_samples():
+    """--set dt=0.002 --T 2 is 1 000 samples of 2 ms (once it ran 2 000, i.e. 4 s, and
+    reported a settling time beyond T); it equals --dt 0.002."""
+    by_set = _json_run("--controller", "hnftsm", "--set", "dt=0.002", "--T", "2")
+    by_flag = _json_run("--controller", "hnftsm", "--dt", "0.002", "--T", "2")
+    assert by_set == by_flag
+    for key in ("settling_time_x", "settling_time_theta"):
+        assert by_set[key] is None or by_set[key] <= 2.0
+
+
+def test_a_failed_rollout_counts_its_failing_sample_in_the_maxima():
+    """An angle-limit failure reports max_abs_theta beyond the limit (the crossing sample),
+    not the last sample inside it; a 10^5 N shock shows its size at once."""
+    out = _json_run("--controller", "hnftsm", "--mass-scale", "40", "--T", "10")
+    assert out["failed"] and out["failure_reason"] == "angle limit", out
+    assert out["max_abs_theta"] > 1.0
+    r = cli_here(
+        "simulate", "--controller", "hnftsm", "--scenario", "shock", "--allow-implausible",
+        "--set", "shock_amplitude=1e5", "--T", "6", "--json",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    shocked = json.loads(r.stdout)
+    assert shocked["failed"] and 5.0 < shocked["failure_time"] < 5.01
+    assert shocked["max_abs_theta"] > 1.0
+
+
+def test_allow_implausible_widens_to_the_allowed_range():
+    out = _json_run("--controller", "hnftsm", "--mass-scale", "1000", "--allow-implausible")
+    assert out["failed"] in (True, False)
+    r = cli_here("simulate", "--mass-scale", "0", "--allow-implausible")
+    assert_bad_input(r, "must be > 0")
+
+
+def test_resume_on_another_sweep_advises_overwrite(tmp_path):
+    run_sweep(design_from_dict(_small_dict()), tmp_path / "o", quiet=True)
+    r = cli_here(
+        "sweep", config(tmp_path, values="[0.5, 2.0]"), "--out", tmp_path / "o", "--resume"
+    )
+    assert_bad_input(r, "holds a different sweep")
+    assert "--overwrite" in r.stderr
+
+
+def test_summary_explains_missing_intervals_and_counts_elm_seeds_only_for_elm(tmp_path):
+    run_sweep(design_from_dict(_small_dict()), tmp_path / "o", quiet=True)
+    r = cli_here("summarize", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "o" / "summary.md").read_text()
+    assert "[n/a, n/a]" not in text
+    if "[n/a]" in text:
+        assert "An interval [n/a]: fewer than 6 rollouts survived" in text
+    assert "ELM seeds per point" not in text and "one rollout per point" in text
+
+
+def test_a_sweep_estimate_counts_compilation_and_padded_lane_blocks(tmp_path):
+    """A tiny design still compiles and runs one lane block per device: the estimate says
+    seconds, not "a second or less" (it said 2 s for runs of 22-28 s)."""
+    r = cli_here("sweep", config(tmp_path), "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    line = next(x for x in r.stderr.splitlines() if x.startswith("sweep:"))
+    seconds = float(re.search(r"about (\d+) s", line).group(1))
+    assert seconds >= 3
+
+
+def test_a_controller_whose_rollouts_all_failed_stays_in_the_ecdf_legend(monkeypatch):
+    made = _figures_of(_rows(lambda m, a: True), DESIGN2, monkeypatch)
+    labels = [t.get_text() for t in made["ecdf_rms_theta"].axes[0].get_legend().get_texts()]
+    assert any(lab.startswith("hnftsm (all 15 failed") for lab in labels), labels
+
+
+def test_pooled_axes_are_named_in_the_seed_spread_and_heatmap_titles(monkeypatch):
+    df = _rows(lambda m, a: m >= 2.0)
+    made = _figures_of(df, DESIGN2, monkeypatch)
+    spread = made["elm_seed_spread_mass_scale"].axes[0]
+    assert "shock_amplitude" in spread.get_title()  # the band pools the other axis
+    assert "shock_amplitude" in spread.get_legend().get_texts()[0].get_text()
+
+
+def test_a_response_plot_of_lqr_has_no_empty_sliding_panel_and_s_has_a_unit(tmp_path):
+    import matplotlib.image
+
+    for controller, panels in (("lqr", 3), ("hnftsm", 4)):
+        png = tmp_path / f"{controller}.png"
+        r = cli_here("simulate", "--controller", controller, "--T", "0.5", "--plot", png)
+        assert r.returncode == 0, r.stderr
+        h = matplotlib.image.imread(png).shape[0]
+        assert abs(h / 120 - 2.6 * panels) < 0.5  # 2.6 in per panel at 120 dpi
+    from ipcjax.figures.response import response_figure
+
+    config, params = ipcjax.build("hnftsm", T=0.1)
+    config = dataclasses.replace(config, record=True)
+    tr = rollout(config, params, jax.random.key(0)).trajectory
+    fig = response_figure(tr, "hnftsm", False, np.inf, "t", s_unit="m")
+    assert "sliding variable S (m)" in [a.get_ylabel() for a in fig.axes]
+
+
+def test_a_48_value_grid_is_neither_binned_nor_squeezed_into_4_cells(monkeypatch):
+    """The failure-rate plot shows each of 48 grid values (it binned them into 12), the
+    heatmap gives a grid axis up to 20 cells (it gave 4), with level, readable ticks."""
+    masses = tuple(np.geomspace(0.25, 4.0, 48))
+    made = _figures_of(_rows(lambda m, a: m >= 2.0, masses), DESIGN2, monkeypatch)
+    rate = made["failure_rate_vs_mass_scale"].axes[0]
+    assert "binned" not in rate.get_xlabel()
+    assert max(len(line.get_xdata()) for line in rate.get_lines()) == 48
+    heat = made["heatmap_mass_scale_shock_amplitude_hnftsm"].axes[0]
+    assert heat.collections[0].get_array().shape == (3, 20)  # 3 amplitudes x 20 mass cells
+    for tick in heat.get_xticklabels():
+        assert tick.get_rotation() == 0 and tick.get_fontsize() >= 8
+
+
+def test_the_loss_curve_labels_a_decade_above_losses_beyond_1(tmp_path, monkeypatch):
+    """Losses up to 1.2: the axis reaches 10, so a labelled tick lies above the data."""
+    import types
+
+    import matplotlib.pyplot as plt
+
+    from ipcjax.tuning import run as tuning_run
+    from ipcjax.tuning.optimize import SearchResult, Step
+
+    steps = tuple(Step(i, loss, np.nan, 8 * (i + 1), 0.1) for i, loss in enumerate([1.0, 1.2, 0.3]))
+    searches = {"gradient (Adam)": SearchResult("g", np.zeros(1), 0.3, steps, 24, 0.3, 0)}
+    cfg = types.SimpleNamespace(controller="hnftsm", train=types.SimpleNamespace(T=4.0))
+    shown = {}
+    monkeypatch.setattr(plt, "close", lambda fig: shown.setdefault("fig", fig))
+    tuning_run._loss_figure(searches, cfg, 8, tmp_path)
+    ax = shown["fig"].axes[0]
+    top = ax.get_ylim()[1]
+    assert top >= 10 and any(1.2 < t <= top for t in ax.get_yticks())
+
+
+def test_an_interrupted_tune_says_what_to_type_and_leaves_no_empty_folder(tmp_path):
+    out = tmp_path / "tuned"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ipcjax", "tune", "--controller", "hnftsm", "--steps", "40",
+         "--no-baselines", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    first = proc.stdout.readline()  # "tuning hnftsm: ...": the folder exists, still empty
+    assert first.startswith("tuning hnftsm"), first
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=scaled(120))
+    assert proc.returncode == 143, err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("ipcjax: interrupted by SIGTERM: tuning stopped, nothing was saved")
+    assert "run again: ipcjax tune --controller hnftsm" in line and "run_sweep" not in line
+    assert not out.exists()

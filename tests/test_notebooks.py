@@ -6,6 +6,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbclient import NotebookClient
+from timeouts import scaled
 
 NOTEBOOKS = Path(__file__).parents[1] / "notebooks"
 
@@ -19,7 +20,7 @@ SMALL = {
 }
 
 
-def execute(path: Path, overrides: str | None = None, timeout: int = 900):
+def execute(path: Path, overrides: str | None = None, timeout: float = 900):
     """Run a notebook in its own folder; ``overrides`` is placed right after the cell
     tagged ``parameters`` (as papermill does). Returns the executed notebook."""
     nb = nbformat.read(path, as_version=4)
@@ -28,7 +29,8 @@ def execute(path: Path, overrides: str | None = None, timeout: int = 900):
         nb.cells.insert(i + 1, nbformat.v4.new_code_cell(overrides))
     client = NotebookClient(
         nb,
-        timeout=timeout,
+        timeout=scaled(timeout),
+        startup_timeout=scaled(180),
         kernel_name="python3",
         resources={"metadata": {"path": str(path.parent)}},
     )
@@ -51,15 +53,10 @@ def test_committed_without_outputs_and_with_a_parameters_cell(name):
         assert line.split("=")[0].strip() in params[0].source, line
 
 
-# The quickstart runs in the default suite; the two longer notebooks (about 40-50 s each)
-# with the slow tests, which CI runs too.
-@pytest.mark.parametrize(
-    "name",
-    [
-        n if n == "quickstart.ipynb" else pytest.param(n, marks=pytest.mark.slow)
-        for n in sorted(SMALL)
-    ],
-)
+# Executing a notebook takes 30-50 s: every one runs with the slow tests, which CI runs too
+# (the default suite stays under 10 minutes on 2 cores; the parameter check above stays).
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SMALL))
 def test_notebook_runs_top_to_bottom(name):
     nb = execute(NOTEBOOKS / name, SMALL[name])
     errors = [

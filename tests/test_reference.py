@@ -23,6 +23,7 @@ from pathlib import Path
 import jax
 import jaxlib
 import pytest
+from timeouts import scaled
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
@@ -250,6 +251,7 @@ def _assert_frames_agree(new, old, keys, cols, dt=1e-3):
         assert same.all(), f"{c}: {int((~same).sum())} rows differ"
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_mass_sweep_rollouts_agree_on_a_subset():
     """A sub-design of studies/mass_sweep.py: its rows agree with the reference rows (a
     rollout's numbers do not depend on the design around it)."""
@@ -286,7 +288,7 @@ def test_mass_sweep_study_agrees(tmp_path):
         [sys.executable, str(ROOT / "studies" / "mass_sweep.py"), "-q", "--out", str(out)],
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=scaled(900),
     )
     assert r.returncode == 0, r.stderr
     new = pd.read_parquet(out / "rollouts.parquet")
@@ -320,7 +322,7 @@ def test_table3_study_agrees(tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=1200,
+        timeout=scaled(1200),
     )
     assert r.returncode == 0, r.stderr
     new = pd.read_csv(out / "table3.csv")

@@ -10,6 +10,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from timeouts import scaled
 
 from ipcjax.sim.metrics import METRIC_NAMES
 from ipcjax.sweep.design import design_from_dict
@@ -75,7 +76,7 @@ def test_summarizing_a_million_rollouts_stays_under_the_memory_limit(tmp_path):
         [sys.executable, "-c", code, str(tmp_path / "sweep")],
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=scaled(600),
     )
     assert r.returncode == 0, r.stderr
     peak = int(r.stdout.split("PEAK ")[1].split()[0])
@@ -104,6 +105,7 @@ def test_the_median_interval_is_the_order_statistic_interval():
     assert np.mean(hits) >= 0.93
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_the_streamed_table_equals_the_chunks_put_together(tmp_path):
     design = design_from_dict(
         {

@@ -166,6 +166,7 @@ def test_local_sensitivities_of_a_rollout_match_central_differences():
         np.testing.assert_allclose(r.elasticity, r.derivative * v0[r["name"]] / r.value, rtol=1e-12)
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_shock_timing_has_a_derivative_that_matches_differences_over_many_samples():
     """Onset and duration enter through the sample grid, so a rollout is piecewise constant
     in them and their exact derivative is zero; the shock's straight-through derivative

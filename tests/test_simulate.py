@@ -194,7 +194,8 @@ def test_a_tighter_x_fail_fails_earlier_on_the_position_limit():
     for x_fail in (0.004, 0.02):
         m = _m("hnftsm", "nominal", T=5.0, x_fail=x_fail)
         assert m["failed"] and m["failure_reason"] == "position limit"
-        assert m["max_abs_x"] <= x_fail < free["max_abs_x"]
+        # the failing sample counts in the maxima: just past the limit, below the free run's
+        assert x_fail < m["max_abs_x"] < free["max_abs_x"]
         times.append(m["failure_time"])
     assert times[0] < times[1]
     assert _m("hnftsm", "nominal", T=5.0, x_fail=1.0) == free
@@ -376,6 +377,7 @@ def test_unknown_names_rejected():
         build("hsmc", "storm")
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_every_controller_runs_with_its_own_gains_family():
     for name in ipcjax.CONTROLLERS:
         config, params = _short(name, T=0.2)

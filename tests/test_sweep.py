@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
+from timeouts import scaled
 
 import ipcjax
 from ipcjax.sim import metrics
@@ -98,6 +99,7 @@ run_sweep(d, sys.argv[1], chunk_size=5, devices=2, quiet=True)
 """
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_identical_for_one_and_two_host_devices(tmp_path):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     out = subprocess.run(
@@ -105,7 +107,7 @@ def test_identical_for_one_and_two_host_devices(tmp_path):
         env=env,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=scaled(600),
     )
     assert out.returncode == 0, out.stderr
     two, meta = read_rollouts(tmp_path / "two")
@@ -129,6 +131,7 @@ run_sweep(design, sys.argv[1], chunk_size=8, quiet=True, on_chunk=on_chunk)
 """
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_path):
     design = {
         "controllers": ["elm-hnftsm"],
@@ -138,7 +141,9 @@ def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_
     }
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-c", _KILL_AFTER_3_CHUNKS, str(out)], capture_output=True, timeout=600
+        [sys.executable, "-c", _KILL_AFTER_3_CHUNKS, str(out)],
+        capture_output=True,
+        timeout=scaled(600),
     )
     assert proc.returncode == -9  # killed by SIGKILL from its own on_chunk hook
     chunks = out / "chunks"
@@ -265,7 +270,7 @@ def test_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path, text, fra
         [sys.executable, "-m", "ipcjax", "sweep", str(cfg), "--out", str(out)],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=scaled(120),
     )
     assert "Traceback" not in r.stderr
     assert r.returncode == 2
@@ -274,6 +279,7 @@ def test_bad_config_exits_2_with_one_line_and_writes_nothing(tmp_path, text, fra
     assert not out.exists()
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
     cfg = tmp_path / "d.toml"
     cfg.write_text(
@@ -285,7 +291,7 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
         [sys.executable, "-m", "ipcjax", "sweep", str(cfg), "--out", str(out), "-q", "--csv"],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert r.returncode == 0, r.stderr
     assert "Sweep summary: 8 rollouts" in r.stdout
@@ -301,7 +307,7 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
         [sys.executable, "-m", "ipcjax", "summarize", str(out)],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert r.returncode == 0, r.stderr
     assert (out / "summary.csv").read_text() == summary_before
@@ -309,7 +315,7 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
         [sys.executable, "-m", "ipcjax", "summarize", str(tmp_path / "nope")],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=scaled(60),
     )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     # the default chunk: one lane block per device (2 x 1024 on two CPU cores)
@@ -369,6 +375,7 @@ def test_sweep_over_gains_and_plant_parameters_equals_single_rollouts(tmp_path):
     assert df.groupby("plant.L").rms_theta.median().nunique() == 2  # the axis matters
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_sweep_rows_agree_with_simulate_over_a_long_sliding_mode_horizon():
     """A sweep runs lane blocks, ``simulate`` the scalar program (no padded block): over a
     10 s shock horizon, where sliding mode grows rounding differences, every row agrees
@@ -400,6 +407,7 @@ def test_sweep_rows_agree_with_simulate_over_a_long_sliding_mode_horizon():
             np.testing.assert_allclose(row[name], expected, atol=1e-3, err_msg=name)
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path):
     base = {
         "axes": {"mass_scale": {"values": [0.7, 2.0]}},
@@ -415,3 +423,24 @@ def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path)
         np.testing.assert_allclose(b.rms_theta, a.rms_theta, rtol=rtol)
     with pytest.raises(ValueError, match="dtype = 'float16'"):
         design_from_dict({**base, "dtype": "float16"})
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"axes": (Axis("mass_scale", 0.5, 2.0, num=5), Axis("theta0", values=(-0.05, 0.05)))},
+        {"axes": (Axis("mass_scale", 0.5, 2.0),), "kind": "random", "n_points": 7},
+        {
+            "axes": (Axis("mass_scale", values=(1.0, 2.0)), Axis("theta0", values=(0.0, 0.1))),
+            "kind": "zip",
+            "controllers": ("hnftsm", "elm-hnftsm"),
+            "switchings": ("sat", "sign"),
+        },
+    ],
+)
+def test_the_rollout_count_from_the_design_equals_its_table(kw):
+    """The size limits are checked from counts alone (before a 10^9-row table is built):
+    the count must be the table's length."""
+    design = SweepDesign(seeds=3, **kw)
+    assert design.n_rollouts() == len(rollout_table(design))
+    assert sum(design.rollouts_per_structure()) == design.n_rollouts()

@@ -10,6 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
+from inprocess import cli_here
+from timeouts import scaled
 
 from ipcjax.control import entry
 from ipcjax.control.gains import ElmHnftsmGains, HnftsmGains
@@ -85,9 +87,10 @@ def test_cvar_is_the_mean_of_the_worst_share():
 
 @pytest.mark.parametrize(
     "controller",
-    ["hnftsm", pytest.param("elm-hnftsm", marks=pytest.mark.slow)],  # 13 s each
+    ["hnftsm", "elm-hnftsm"],  # 10-13 s each: with the slow tests
 )
 @pytest.mark.parametrize("kind", ["mean", "cvar"])
+@pytest.mark.slow
 def test_objective_gradient_matches_central_differences_for_every_free_gain(controller, kind):
     train = _train(controller)
     p = make_parametrization(controller)
@@ -168,6 +171,7 @@ BAD_FILES = {
     "text": ('{"controller": "hnftsm", "gains": {"k1": "big"}}', "must be a number"),
     "shape": ("[1, 2]", 'must be an object with "controller"'),
     "other": ('{"controller": "lqr", "gains": {"r": 2.0}}', "holds gains of lqr, not of hnftsm"),
+    "top key": ('{"controller": "hnftsm", "gains": {}, "gain": {}}', "unknown key 'gain'"),
 }
 
 
@@ -176,12 +180,7 @@ def test_bad_gains_file_exits_2_with_one_line(tmp_path, case):
     text, fragment = BAD_FILES[case]
     f = tmp_path / "g.json"
     f.write_text(text)
-    r = subprocess.run(
-        [sys.executable, "-m", "ipcjax", "simulate", "--controller", "hnftsm", "--gains", str(f)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    r = cli_here("simulate", "--controller", "hnftsm", "--gains", f)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0] and str(f) in lines[0], r.stderr
@@ -223,7 +222,7 @@ def test_tune_cli_writes_gains_that_reproduce_the_heldout_rows(tmp_path):
         [sys.executable, "-m", "ipcjax", "tune", "--config", str(cfg), "--out", str(out), "-q"],
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=scaled(900),
     )
     assert r.returncode == 0, r.stderr
     assert "| gradient (Adam) |" in r.stdout
@@ -266,7 +265,7 @@ def test_tune_cli_writes_gains_that_reproduce_the_heldout_rows(tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=scaled(120),
     )
     assert sim.returncode == 0, sim.stderr
     values = json.loads(sim.stdout)

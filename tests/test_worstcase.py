@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
+from timeouts import scaled
 
 import ipcjax
 from ipcjax.sensitivity import Input
@@ -55,6 +56,7 @@ BOX = Box((Input("mass_scale", 0.5, 4.0, log=True), Input("shock_amplitude", 0.0
 SHOCK = SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), scenario="shock", T=6.5)
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_every_reported_worst_point_is_inside_the_box_and_confirmed_by_a_plain_rollout():
     g = gradient_search("hnftsm", BOX, starts=4, steps=4, base=SHOCK)
     m = monte_carlo("hnftsm", BOX, rollouts=g.rollouts // 8, base=SHOCK)
@@ -83,6 +85,7 @@ def test_distinct_points_are_counted_at_the_stated_resolution():
     assert distinct(u, 0.05) == 3 and distinct(u, 0.5) == 2
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_critical_mass_scale_agrees_with_a_fine_grid_scan():
     df = critical_values("hnftsm", "mass_scale", 0.25, 8.0, tolerance=1e-3)
     s = summarize_critical(df)
@@ -147,7 +150,7 @@ def test_bad_box_exits_2_with_one_line(tmp_path, text, fragment):
         ],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=scaled(120),
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
@@ -170,13 +173,14 @@ def test_bad_boundary_input_exits_2_with_one_line(args, fragment):
         [sys.executable, "-m", "ipcjax", "boundary", "--controller", "hnftsm", *args],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=scaled(120),
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0], r.stderr
 
 
+@pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_boundary_json_has_the_promised_keys(tmp_path):
     r = subprocess.run(
         [
@@ -196,7 +200,7 @@ def test_boundary_json_has_the_promised_keys(tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
@@ -212,3 +216,16 @@ def test_box_from_nested_tables():
     assert b.names == ["gains.k1", "theta0"]
     u = np.array([[0.0, 0.5], [1.0, 1.0]])
     np.testing.assert_allclose(b.to_unit(b.from_unit(u)), u, atol=1e-12)
+
+
+def test_the_corner_baseline_runs_every_corner_first_at_equal_cost():
+    """A failure at a corner of the box (HNFTSM at mass x40) is found by the corner
+    baseline within its first 2^d rollouts, and the baseline spends exactly its budget."""
+    box = Box((Input("mass_scale", 0.5, 40.0, log=True), Input("theta0", -0.05, 0.05)))
+    base = SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), T=3.0, seeds=1)
+    out = monte_carlo("hnftsm", box, rollouts=7, base=base, seed=3, corners_first=True)
+    assert out.rollouts == 7 and len(out.trace) == 7
+    assert out.first_failure is not None and out.first_failure <= 4
+    assert out.worst.failed and out.worst["mass_scale"] == pytest.approx(40.0)
+    few = monte_carlo("hnftsm", box, rollouts=2, base=base, seed=0, corners_first=True)
+    assert few.rollouts == 2 and len(few.trace) == 2

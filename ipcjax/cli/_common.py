@@ -13,7 +13,9 @@ __all__ = [
     "seed",
     "name_value",
     "add_set_option",
+    "add_implausible_option",
     "file_error",
+    "first_paragraph",
     "MAX_SEED",
 ]
 
@@ -41,6 +43,11 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def first_paragraph(doc: str) -> str:
+    """A module docstring's first paragraph as one line (a command's ``--help`` text)."""
+    return " ".join(doc.strip().split("\n\n")[0].split())
 
 
 def file_error(exc: OSError) -> str:
@@ -102,4 +109,14 @@ def add_set_option(p) -> None:
         default=[],
         help="set any named parameter (repeatable), e.g. --set gains.k1=12 --set plant.L=0.2; "
         "`ipcjax params` lists the names",
+    )
+    add_implausible_option(p)
+
+
+def add_implausible_option(p) -> None:
+    p.add_argument(
+        "--allow-implausible",
+        action="store_true",
+        help="accept values outside a parameter's plausible range (`ipcjax params` lists "
+        "both ranges), e.g. a mass scale of 1000",
     )

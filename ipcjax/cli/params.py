@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
         "params",
         help="list every named parameter (for --set, sweep axes, tuning)",
         description="List the named parameters of the parameter space: every traced "
-        "number of a rollout, with its unit, default and allowed range. Without "
+        "number of a rollout, with its unit, default, allowed and plausible range. Without "
         "--controller, the gains of every controller are listed after the common names.",
     )
     p.add_argument(
@@ -57,6 +57,7 @@ def run(args) -> int:
                 "unit": i.unit,
                 "default": i.default,
                 "allowed": i.allowed,
+                "plausible": i.plausible.text(i.unit) if i.plausible else i.allowed,
                 "sets": list(i.sets),
                 "description": i.doc,
             }
@@ -70,16 +71,25 @@ def run(args) -> int:
         heading = f"gains of {c}" if i.group == "gains" else "plant, scenario, sample, limits"
         if heading != current:
             print(f"\n{heading}:")
-            print(f"  {'name':<{width}}{'unit':<22}{'default':<10}{'allowed':<24}description")
+            print(
+                f"  {'name':<{width}}{'unit':<22}{'default':<10}{'allowed':<24}"
+                f"{'plausible':<26}description"
+            )
             current = heading
         default = f"{i.default:g}"
-        print(f"  {i.name:<{width}}{i.unit:<22}{default:<10}{i.range.text():<24}{i.doc}")
+        plausible = i.plausible.text() if i.plausible else i.range.text()
+        print(
+            f"  {i.name:<{width}}{i.unit:<22}{default:<10}{i.range.text():<24}"
+            f"{plausible:<26}{i.doc}"
+        )
     print("\nstatic options (structure; a change re-traces):")
     for c, k, o in _options(args.controller):
         allowed = ", ".join(map(str, o.choices)) if o.choices else o.allowed
         print(f"  {c:<12}{k:<14}default {o.default!s:<14}{allowed}")
     print(
         "\nSet any name with `ipcjax simulate --set NAME=VALUE`, or sweep it as an axis "
-        '(`[axes."gains.k1"]` in a design file). mass_scale sets both mass scales.'
+        '(`[axes."gains.k1"]` in a design file). mass_scale sets both mass scales. A value '
+        "outside the plausible range is refused unless --allow-implausible (or "
+        "allow_implausible = true in a design file) says it is meant."
     )
     return 0

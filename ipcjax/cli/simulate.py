@@ -100,7 +100,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--seed", type=seed, default=0, help="PRNG seed, 0 ... 2^63 - 1 (draws the ELM features)"
     )
-    p.add_argument("--dt", type=number, default=1e-3, help="sample time, s")
+    p.add_argument(
+        "--dt", type=number, default=None, help="sample time, s (default 0.001; = --set dt=)"
+    )
     p.add_argument("--T", type=number, default=10.0, help="horizon, s")
     p.add_argument(
         "--integrator",
@@ -157,11 +159,21 @@ def run(args) -> int:
     if args.gains:
         _, values = read_gains(args.gains, controller=args.controller)
         labels = {n: f"--gains {args.gains}: {n}" for n in values}
+    typed = {}  # name -> value, from the flags and --set (a gains file may be overridden)
     for dest, name in SHORTCUTS.items():
         if getattr(args, dest) is not None:
-            values[name], labels[name] = getattr(args, dest), _flag(dest)
+            typed[name], labels[name] = getattr(args, dest), _flag(dest)
     for name, value in args.values:
-        values[name], labels[name] = value, f"--set {name}"
+        if name in typed:
+            raise BadInput(f"--set {name}={value:g}: {name} is already set by {labels[name]}")
+        typed[name], labels[name] = value, f"--set {name}"
+    space.check_distinct(typed, labels)
+    values.update(typed)
+    if "dt" in values:  # the sample time also fixes the number of samples, T / dt
+        if args.dt is not None and args.dt != values["dt"]:
+            raise BadInput(f"--dt {args.dt:g} and --set dt={values['dt']:g} disagree: use one")
+        args.dt = values.pop("dt")
+    args.dt = 1e-3 if args.dt is None else args.dt
     for flag, value in (("--dt", args.dt), ("--T", args.T)):
         if not value > 0 or math.isinf(value):
             raise BadInput(f"{flag} = {value:g}: must be > 0 s and finite")
@@ -169,6 +181,15 @@ def run(args) -> int:
         folder = Path(args.plot).parent
         if not folder.is_dir():
             raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
+        from matplotlib.figure import Figure
+
+        kinds = Figure().canvas.get_supported_filetypes()
+        suffix = Path(args.plot).suffix.lstrip(".").lower()
+        if suffix and suffix not in kinds:  # checked before the rollout, not after it
+            raise BadInput(
+                f"--plot {args.plot}: {suffix!r} is not an image format "
+                f"(use one of {', '.join(sorted(kinds))})"
+            )
     config, params = build(
         spec,
         args.scenario,
@@ -191,31 +212,38 @@ def run(args) -> int:
     changed = ", ".join(f"{n}={v:g}" for n, v in shown.items())
     if args.gains:
         changed = f"gains from {args.gains}" + (f", {changed}" if changed else "")
-    header = f"controller {spec.label}  scenario {args.scenario}  seed {args.seed}" + (
-        f"  set {changed}" if changed else ""
-    )
+    header = (
+        f"controller {spec.label}  scenario {args.scenario}  seed {args.seed}  "
+        f"T {args.T:g} s  dt {args.dt:g} s"
+    ) + (f"  set {changed}" if changed else "")
     if args.plot:
+        from ipcjax.figures import save_figure
         from ipcjax.figures.response import response_figure
 
+        has_s = "gains.phi" in space.names(spec)  # a sliding surface has a boundary layer
         fig = response_figure(
             result.trajectory,
             spec.label,
             out["failed"],
             out["failure_time"] or math.inf,
             header.replace("  ", ", "),
+            s_unit=space.info("gains.phi", spec).unit if has_s else None,
         )
-        fig.savefig(args.plot, dpi=120)
+        save_figure(fig, args.plot)
     if args.json:
         print(json.dumps(out))
     else:
         print(header)
+        if not config.surrogates:  # not computed in a plain rollout: no row of n/a
+            out = {k: v for k, v in out.items() if k not in metrics.SURROGATE_NAMES}
+        width = max(map(len, out)) + 2
         for key, value in out.items():
             shown = (
                 "n/a"
                 if value is None
                 else (f"{value:.6g}" if isinstance(value, float) else str(value))
             )
-            print(f"  {key:<22}{shown}")
+            print(f"  {key:<{width}}{shown}")
     if args.plot:  # on stderr with --json, so stdout stays one JSON object
         print(f"wrote {args.plot}", file=sys.stderr if args.json else sys.stdout)
     return 0

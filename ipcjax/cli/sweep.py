@@ -14,8 +14,10 @@ __all__ = ["add_parsers", "check_output_folder", "CONFIRM_ROLLOUTS"]
 # Designs larger than this need --yes: a typo in n_points should not start a day's run.
 CONFIRM_ROLLOUTS = 10**6
 # Rough closed-loop steps/s per CPU device for the estimate printed before a sweep starts
-# (ELM-HNFTSM, the slowest structure; benchmarks/RESULTS.md has the measured table).
-_STEPS_PER_S = {"cpu": 2.2e6}
+# (ELM-HNFTSM, the slowest structure, 4.5-6 M measured; benchmarks/RESULTS.md).
+_STEPS_PER_S = {"cpu": 4e6}
+# Seconds to compile one structure (2-3 s measured for ELM-HNFTSM, more under load).
+_COMPILE_S = 3.0
 
 
 def add_parsers(sub) -> None:
@@ -125,15 +127,26 @@ def check_output_folder(path: Path, flag: str) -> None:
         raise BadInput(f"{flag} {path}: {str(existing)!r} is not writable (read-only?)")
 
 
-def _estimate(n_rollouts: int, n_steps: int, devices) -> str:
-    rate = _STEPS_PER_S.get(devices[0].platform)
+def _estimate(design, devices) -> str:
+    """``N rollouts x n samples = S closed-loop steps; about t s on D devices``: compiling
+    each structure, then every lane block (a chunk is padded to ``devices x lanes``)."""
+    import math
+
+    from ipcjax.sim.batch import default_lanes
+    from ipcjax.sim.params import n_steps_for
+
+    n_steps = n_steps_for(design.T, design.dt)
+    n_rollouts = design.n_rollouts()
     steps = n_rollouts * n_steps
     head = f"{n_rollouts:,} rollouts x {n_steps:,} samples = {steps:.3g} closed-loop steps"
+    rate = _STEPS_PER_S.get(devices[0].platform)
     if rate is None:
         return head
-    s = steps / (rate * len(devices))
+    width = len(devices) * default_lanes(devices[0].platform)
+    padded = sum(math.ceil(n / width) * width for n in design.rollouts_per_structure())
+    s = _COMPILE_S * len(design.structures()) + padded * n_steps / (rate * len(devices))
     if s < 120:
-        when = "about a second or less" if s < 1 else f"about {s:.0f} s"
+        when = f"about {s:.0f} s"
     else:
         when = f"about {s / 60:.0f} min" if s < 7200 else f"about {s / 3600:.1f} h"
     return f"{head}; {when} on {len(devices)} {devices[0].platform} device(s)"
@@ -154,23 +167,25 @@ def run_sweep(args) -> int:
     from ipcjax.errors import BadInput
     from ipcjax.report import write_report
     from ipcjax.sweep.design import load_design, sobol_warning
-    from ipcjax.sweep.engine import run_sweep
+    from ipcjax.sweep.engine import check_size, run_sweep
     from ipcjax.sweep.interrupt import Interrupted
 
     design = load_design(args.config)
     out = Path(args.out or Path("results") / Path(args.config).stem)
     check_output_folder(out, "--out")
     _initialize(args)
+    n = check_size(design)  # from the counts alone: milliseconds for any size
+    if n > CONFIRM_ROLLOUTS and not args.yes:
+        devs = jax.local_devices()[: args.devices] if args.devices else jax.local_devices()
+        raise BadInput(
+            f"{_estimate(design, devs)}: more than {CONFIRM_ROLLOUTS:,} rollouts; "
+            "add --yes to start"
+        )
 
     def announce(n: int, n_steps: int, devs) -> None:
         """After every row is checked, before anything is written."""
-        if n > CONFIRM_ROLLOUTS and not args.yes:
-            raise BadInput(
-                f"{_estimate(n, n_steps, devs)}: more than {CONFIRM_ROLLOUTS:,} rollouts; "
-                "add --yes to start"
-            )
         if not args.quiet and jax.process_index() == 0:
-            print(f"sweep: {_estimate(n, n_steps, devs)}", file=sys.stderr)
+            print(f"sweep: {_estimate(design, devs)}", file=sys.stderr)
         warning = sobol_warning(design)
         if warning:
             print(f"ipcjax: warning: {warning}", file=sys.stderr)
@@ -190,6 +205,8 @@ def run_sweep(args) -> int:
         )
     except Interrupted as exc:
         exc.resume_hint = _resume_command(args, out)
+        summarize = shlex.join(["ipcjax", "summarize", str(out)])
+        exc.done_hint = f"rollouts.parquet is complete; make the report with: {summarize}"
         raise
     if jax.process_index() > 0:
         print(f"process {jax.process_index()}: chunks written to {out}/chunks; process 0 writes")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import shlex
+import signal
+import sys
 from pathlib import Path
 
 from ipcjax.cli._common import number, positive_int
@@ -63,6 +66,7 @@ def run(args) -> int:
     import dataclasses
 
     from ipcjax.gainsfile import read_gains
+    from ipcjax.sweep.interrupt import Interrupted, on_lost_signal
     from ipcjax.tuning.config import default_config, load_config
     from ipcjax.tuning.run import run_tuning
 
@@ -84,7 +88,14 @@ def run(args) -> int:
             changes[key] = getattr(args, key)
     if args.no_baselines:
         changes["baselines"] = False
-    cfg = dataclasses.replace(cfg, **changes)
+    try:
+        cfg = dataclasses.replace(cfg, **changes)
+    except BadInput as exc:  # name the flag the user typed, not the config field
+        text = str(exc)
+        for key in changes:
+            if text.startswith(f"{key} = "):
+                text = f"--{key.replace('_', '-')}" + text[len(key) :]
+        raise BadInput(text) from None
     out = Path(args.out or Path("results") / "tuning" / cfg.controller)
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out}: exists and is not a folder")
@@ -93,7 +104,28 @@ def run(args) -> int:
         if not (args.quiet and line.startswith("  ")):
             print(line, flush=True)
 
-    result = run_tuning(cfg, out, log=log)
+    created = not out.exists()
+
+    def stopped(signum) -> str:
+        """What an interrupt leaves, in words; an empty folder of ours is removed."""
+        del signum
+        if created and not (out.is_dir() and any(out.iterdir())):
+            if out.is_dir():
+                out.rmdir()  # nothing was written: leave no empty folder behind
+            kept = "nothing was saved"
+        else:
+            kept = f"what was finished is in {out}"
+        again = shlex.join(["ipcjax", *sys.argv[1:]]) if sys.argv[1:] else "the same command"
+        return f"tuning stopped, {kept}; to tune, run again: {again}"
+
+    on_lost_signal(
+        lambda signum: f"interrupted by {signal.Signals(signum).name}: " + stopped(signum)
+    )
+    try:
+        result = run_tuning(cfg, out, log=log)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        raise Interrupted(signum, 0, 1, out, text=stopped(signum), in_flight=True) from None
     print(result.out.joinpath("report.md").read_text())
     print(f"wrote {out}/ (report.md, gains_*.json, history.csv, loss_curve.png, heldout*)")
     return 0

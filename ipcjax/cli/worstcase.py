@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
-from ipcjax.cli._common import number, positive_int
+from ipcjax.cli._common import add_implausible_option, number, positive_int
 from ipcjax.errors import BadInput
 
 __all__ = ["add_parsers"]
@@ -36,6 +37,7 @@ def _common(p):
     )
     p.add_argument("--T", type=number, default=10.0, help="horizon of every rollout, s")
     p.add_argument("--out", default=None, help="output folder")
+    add_implausible_option(p)
 
 
 def add_parsers(sub) -> None:
@@ -93,7 +95,8 @@ def add_parsers(sub) -> None:
         type=_range,
         default=None,
         metavar="LOW:HIGH",
-        help="its range (default for mass and length scales, shocks, theta0 ...)",
+        help="its range (default for mass and length scales, shocks, theta0 ...); a "
+        "negative LOW needs an equals sign: --range=-0.5:0.5",
     )
     b.add_argument("--param2", default=None, help="a second parameter: trace a curve")
     b.add_argument(
@@ -137,13 +140,15 @@ def _base(args):
 
 
 def run_worst_case(args) -> int:
+    from ipcjax.cli.sweep import check_output_folder
     from ipcjax.worstcase.box import load_box
     from ipcjax.worstcase.run import compare_searches, write_worst_case
 
     box = load_box(args.box)
-    box.check(args.controller)
     base = _base(args)
+    box.check(args.controller, base)  # at its corners: before any work
     out = Path(args.out or Path("results") / "worst_case" / args.controller)
+    check_output_folder(out, "--out")
     comparison, outcomes = compare_searches(
         args.controller,
         box,
@@ -165,8 +170,11 @@ def run_worst_case(args) -> int:
 
 
 def run_boundary(args) -> int:
+    import pandas as pd
+
     from ipcjax import space
     from ipcjax.sensitivity.inputs import Input
+    from ipcjax.sweep.engine import check_points
     from ipcjax.worstcase.run import DEFAULT_RANGES, run_boundary
 
     def dim(name, given, flag):
@@ -184,15 +192,25 @@ def run_boundary(args) -> int:
         for v in (lo, hi):
             if not (decl.range.contains(v) or v == decl.range.low):
                 raise BadInput(f"{flag} {lo:g}:{hi:g}: {v:g} outside {name}'s range {decl.allowed}")
+            decl.check_plausible(v, f"{flag} {lo:g}:{hi:g}: {name}")
         return Input(name, lo, hi, log)
 
     if not 0 < args.tolerance < 1:
         raise BadInput(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")
+    if args.range2 is not None and args.param2 is None:
+        raise BadInput("--range2 needs --param2 (the parameter it is the range of)")
     x = dim(args.param, args.range, "--range")
     y = dim(args.param2, args.range2, "--range2") if args.param2 else None
     if y is not None and y.name == x.name:
         raise BadInput(f"--param2 {y.name}: must differ from --param")
+    from ipcjax.cli.sweep import check_output_folder
+
     out = args.out or str(Path("results") / "boundary" / args.controller)
+    check_output_folder(Path(out), "--out")
+    corners = [(x.low, x.high)] + ([(y.low, y.high)] if y is not None else [])
+    names = [x.name] + ([y.name] if y is not None else [])
+    corner_rows = pd.DataFrame(list(itertools.product(*corners)), columns=names)
+    check_points(_base(args), args.controller, corner_rows, "range corner")
     result = run_boundary(
         args.controller,
         x,
@@ -208,8 +226,10 @@ def run_boundary(args) -> int:
         print(json.dumps(result))
         return 0
     if y is None:
+        width = max(map(len, result)) + 2
         for k, v in result.items():
-            print(f"  {k:<18}{v}")
+            shown = "n/a" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
+            print(f"  {k:<{width}}{shown}")
     else:
         print(
             f"boundary of {args.controller} over {x.name} x {y.name}: "

@@ -67,9 +67,18 @@ def panel_figure(
 
 
 def response_figure(
-    trajectory: Trajectory, label: str, failed: bool, failure_time: float, title: str
+    trajectory: Trajectory,
+    label: str,
+    failed: bool,
+    failure_time: float,
+    title: str,
+    s_unit: str | None = "",
 ):
-    """The four-panel response of one rollout: angle, cart position, S, control."""
-    return panel_figure(
-        {label: (trajectory, failed, failure_time)}, ("theta", "x", "S", "u"), title
-    )
+    """The response of one rollout: angle, cart position, the sliding variable S (in
+    ``s_unit``, the unit of the boundary layer ``phi``; ``None``: the controller has no
+    sliding variable, LQR, and the panel is left out), control."""
+    panels = ("theta", "x", "S", "u") if s_unit is not None else ("theta", "x", "u")
+    fig = panel_figure({label: (trajectory, failed, failure_time)}, panels, title)
+    if s_unit:
+        fig.axes[panels.index("S")].set_ylabel(f"sliding variable S ({s_unit})")
+    return fig

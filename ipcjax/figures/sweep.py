@@ -12,6 +12,7 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import spec_label
+from ipcjax.figures import save_figure
 from ipcjax.figures.ticks import is_scale, scale_axis
 from ipcjax.sweep.stats import structure_keys, survival_curve, wilson_interval
 
@@ -38,14 +39,14 @@ def _axis_label(df, axis) -> str:
 def _save(fig, out: Path, stem: str, written: list):
     fig.tight_layout()
     for ext in ("png", "pdf"):
-        fig.savefig(out / f"{stem}.{ext}", dpi=120)
+        save_figure(fig, out / f"{stem}.{ext}")
         written.append(out / f"{stem}.{ext}")
     plt.close(fig)
 
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 _STYLES = ("-", "--", "-.", ":")
-MAX_LEVELS = 20  # more distinct values than this (random designs): bin them
+MAX_LEVELS = 64  # more distinct values than this (random designs): bin them
 
 
 def _bins(values: pd.Series, name: str, bins: int) -> tuple[np.ndarray, np.ndarray]:
@@ -60,10 +61,12 @@ def _bins(values: pd.Series, name: str, bins: int) -> tuple[np.ndarray, np.ndarr
     return np.clip(np.searchsorted(edges, values, side="right") - 1, 0, bins - 1), centres
 
 
-def _levels(values: pd.Series, name: str, bins: int = 12) -> pd.Series:
-    """The axis values, or bin centres when there are too many distinct ones to read."""
+def _levels(values: pd.Series, name: str, bins: int | None = None) -> pd.Series:
+    """The axis values, or bin centres when there are too many distinct ones to read
+    (default: about 25 points per bin, 12 to 40 bins)."""
     if values.nunique() <= MAX_LEVELS:
         return values
+    bins = bins or int(np.clip(round(values.nunique() / 25), 12, 40))
     idx, centres = _bins(values, name, bins)
     return pd.Series(centres[idx], index=values.index)
 
@@ -81,7 +84,7 @@ def _failure_vs_axis(df, axis, out, written):
         # a small sideways offset per controller, so that curves at the same rate stay apart
         off = (j - (len(groups) - 1) / 2) * 0.012
         x = per.index * (1 + off) if is_scale(axis) else per.index + off * (hi - lo or 1.0)
-        style = {"marker": _MARKERS[j % 8], "ls": _STYLES[j % 4], "ms": 4, "lw": 1.2}
+        style = {"marker": _MARKERS[j % 8], "ls": _STYLES[j % 4], "ms": 5, "mfc": "none", "lw": 1.2}
         total = f"{int(per['sum'].sum())}/{len(g)} failed"
         if per["count"].max() == 1:  # one rollout per point: pass or fail, no interval
             (line,) = ax.plot(
@@ -136,24 +139,26 @@ def _cells(values: pd.Series, name: str) -> tuple[pd.Series, np.ndarray]:
     distinct = np.sort(values.unique())
     if len(distinct) <= MAX_CELLS:
         return pd.Series(np.searchsorted(distinct, values), index=values.index), distinct
-    idx, centres = _bins(
-        values, name, int(np.clip(round(np.sqrt(len(distinct) / 4)), 4, MAX_CELLS))
-    )
+    if len(values) >= 2 * len(distinct):  # a grid axis (values repeat): as many cells as fit
+        bins = MAX_CELLS
+    else:  # a random design: about four points per cell
+        bins = int(np.clip(round(np.sqrt(len(distinct) / 4)), 4, MAX_CELLS))
+    idx, centres = _bins(values, name, bins)
     return pd.Series(idx, index=values.index), centres
 
 
 def _cell_ticks(set_ticks, labels, binned: bool, **kw):
-    """At most about 10 labelled ticks per side, at the cell centres."""
-    step = max(1, int(np.ceil(len(labels) / 10)))
+    """At most 7 labelled ticks per side, at the cell centres, level and readable."""
+    step = max(1, int(np.ceil(len(labels) / 7)))
     pos = np.arange(len(labels))[::step]
     text = [("≈" if binned else "") + f"{labels[i]:.3g}" for i in pos]
-    set_ticks(pos + 0.5, text, fontsize=7, **kw)
+    set_ticks(pos + 0.5, text, fontsize=9, **kw)
 
 
-def _heatmaps(df, ax_x, ax_y, out, written):
+def _heatmaps(df, ax_x, ax_y, out, written, pooled=()):
     cx, lx = _cells(df[ax_x], ax_x)
     cy, ly = _cells(df[ax_y], ax_y)
-    binned = len(lx) < df[ax_x].nunique() or len(ly) < df[ax_y].nunique()
+    binned_x, binned_y = len(lx) < df[ax_x].nunique(), len(ly) < df[ax_y].nunique()
     for key, g in _groups(df):
         cells = pd.DataFrame({"x": cx.loc[g.index], "y": cy.loc[g.index]})
         full = pd.MultiIndex.from_product([range(len(ly)), range(len(lx))], names=["y", "x"])
@@ -174,7 +179,10 @@ def _heatmaps(df, ax_x, ax_y, out, written):
                     (0, 0), len(lx), len(ly), fill=False, hatch="//", ec="0.6", lw=0, zorder=0
                 )
             )
-            vmin, vmax = limits or (np.nanmin(data.to_numpy()), np.nanmax(data.to_numpy()))
+            finite = data.to_numpy(float)[np.isfinite(data.to_numpy(float))]
+            if limits is None and not finite.size:  # every rollout failed: nothing to colour
+                limits = (0.0, 1.0)
+            vmin, vmax = limits or (finite.min(), finite.max())
             im = a.pcolormesh(
                 np.arange(len(lx) + 1),
                 np.arange(len(ly) + 1),
@@ -185,15 +193,16 @@ def _heatmaps(df, ax_x, ax_y, out, written):
                 shading="flat",
                 zorder=1,
             )
-            _cell_ticks(a.set_xticks, lx, binned, rotation=60)
-            _cell_ticks(a.set_yticks, ly, binned)
-            a.set_xlabel(_axis_label(df, ax_x) + (" (binned)" if binned else ""))
-            a.set_ylabel(_axis_label(df, ax_y) + (" (binned)" if binned else ""))
+            _cell_ticks(a.set_xticks, lx, binned_x)
+            _cell_ticks(a.set_yticks, ly, binned_y)
+            a.set_xlabel(_axis_label(df, ax_x) + (" (binned)" if binned_x else ""))
+            a.set_ylabel(_axis_label(df, ax_y) + (" (binned)" if binned_y else ""))
             a.set_title(title, fontsize=9)
             fig.colorbar(im, ax=a)
+        over = f"; each cell pools every {', '.join(pooled)}" if pooled else ""
         fig.suptitle(
-            f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed. Grey hatched: no "
-            "rollout in the cell (right: or every rollout there failed)",
+            f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed{over}. Grey hatched: "
+            "no rollout in the cell (right: or every rollout there failed)",
             fontsize=9,
         )
         _save(fig, out, f"heatmap_{ax_x}_{ax_y}_{_stem(key)}", written)
@@ -217,6 +226,8 @@ def _ecdf(df, out, written):
                 where="post",
                 label=f"{key} ({int(g.failed.sum())}/{len(g)} failed)",
             )
+        else:  # every rollout failed: no curve, but the legend says so
+            ax.plot([], [], ls="none", marker="x", label=f"{key} (all {len(g)} failed: no curve)")
     ax.set_xscale("log")
     ax.set_xlabel("angle RMS (rad)")
     ax.set_ylabel("fraction of all rollouts")
@@ -257,7 +268,7 @@ def _survival(df, T, out, written):
     _save(fig, out, "settling_survival_theta", written)
 
 
-def _seed_spread(df, axis, out, written):
+def _seed_spread(df, axis, out, written, others=()):
     elm = df[
         df.groupby(structure_keys(df), dropna=False, observed=True).seed.transform("nunique") > 1
     ]
@@ -265,6 +276,9 @@ def _seed_spread(df, axis, out, written):
         return
     fig, ax = plt.subplots(figsize=(9, 4.2))
     level = _levels(elm[axis], axis)
+    pooled = f" x every {', '.join(others)}" if others else ""
+    if len(pooled) > 30:
+        pooled = " x the other axes"
     for key, g in _groups(elm):
         ok = g[~g.failed]
         per = ok.rms_theta.groupby(level.loc[ok.index])
@@ -274,7 +288,7 @@ def _seed_spread(df, axis, out, written):
             per.median(),
             marker="o",
             ms=3,
-            label=f"{key}: median and 5-95 % over {g.seed.nunique()} seeds",
+            label=f"{key}: median and 5-95 % over {g.seed.nunique()} seeds{pooled}",
         )
         ax.fill_between(
             x,
@@ -291,7 +305,11 @@ def _seed_spread(df, axis, out, written):
     ax.yaxis.set_minor_formatter(mticker.NullFormatter())
     ax.set_xlabel(_axis_label(df, axis))
     ax.set_ylabel("angle RMS (rad), rollouts that did not fail")
-    ax.set_title("Spread over ELM seeds", fontsize=10)
+    ax.set_title(
+        "Spread over ELM seeds"
+        + (f"\nand over every {', '.join(others)} (pooled: not seeds alone)" if others else ""),
+        fontsize=9,
+    )
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3)
     _save(fig, out, f"elm_seed_spread_{axis}", written)
@@ -306,8 +324,8 @@ def write_figures(df: pd.DataFrame, design: dict, out: str | Path) -> list[Path]
     for axis in axes:
         _failure_vs_axis(df, axis, out, written)
     if len(axes) >= 2:
-        _heatmaps(df, axes[0], axes[1], out, written)
+        _heatmaps(df, axes[0], axes[1], out, written, pooled=axes[2:])
     _ecdf(df, out, written)
     _survival(df, design["T"], out, written)
-    _seed_spread(df, axes[0], out, written)
+    _seed_spread(df, axes[0], out, written, others=axes[1:])
     return written

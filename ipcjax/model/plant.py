@@ -43,10 +43,18 @@ class PlantParams:
 
     prefix = "plant."
 
-    m: float = param(0.14, "kg", "pendulum mass (Table 1)", positive())
-    M: float = param(1.0, "kg", "cart mass (Table 1)", positive())
-    L: float = param(0.125, "m", "pendulum length, pivot to point mass (Table 1)", positive())
-    g: float = param(9.8, "m/s^2", "gravitational acceleration (Table 1)", positive())
+    m: float = param(0.14, "kg", "pendulum mass (Table 1)", positive(), plausible=(1e-3, 1e3))
+    M: float = param(1.0, "kg", "cart mass (Table 1)", positive(), plausible=(1e-3, 1e3))
+    L: float = param(
+        0.125,
+        "m",
+        "pendulum length, pivot to point mass (Table 1)",
+        positive(),
+        plausible=(1e-3, 1e2),
+    )
+    g: float = param(
+        9.8, "m/s^2", "gravitational acceleration (Table 1)", positive(), plausible=(0.1, 100.0)
+    )
 
     def scaled(self, cart_mass_scale=1.0, pole_mass_scale=1.0, length_scale=1.0) -> PlantParams:
         """The same plant with ``M``, ``m`` and ``L`` multiplied by the given factors

@@ -33,12 +33,21 @@ class Scenario:
         "x nominal",
         "true cart mass / nominal M (x3 in the paper's uncertainty case)",
         positive(),
+        plausible=(1e-2, 1e2),
     )
-    pole_mass_scale: float = param(1.0, "x nominal", "true pendulum mass / nominal m", positive())
+    pole_mass_scale: float = param(
+        1.0, "x nominal", "true pendulum mass / nominal m", positive(), plausible=(1e-2, 1e2)
+    )
     length_scale: float = param(
-        1.0, "x nominal", "true pendulum length / nominal L (the controller keeps L)", positive()
+        1.0,
+        "x nominal",
+        "true pendulum length / nominal L (the controller keeps L)",
+        positive(),
+        plausible=(1e-2, 1e2),
     )
-    shock_amplitude: float = param(0.0, "N", "force of the rectangular shock")
+    shock_amplitude: float = param(
+        0.0, "N", "force of the rectangular shock", plausible=(-1e4, 1e4)
+    )
     shock_onset: float = param(5.0, "s", "start of the shock", nonnegative())
     shock_duration: float = param(
         1.0,
@@ -46,13 +55,21 @@ class Scenario:
         "length of the shock (active for onset <= t < onset + duration)",
         nonnegative(),
     )
-    periodic_amplitude: float = param(0.0, "N", "amplitude A of the force A sin(omega t)")
+    periodic_amplitude: float = param(
+        0.0, "N", "amplitude A of the force A sin(omega t)", plausible=(-1e4, 1e4)
+    )
     periodic_frequency: float = param(
-        1.0, "rad/s", "angular frequency omega of the periodic force", nonnegative()
+        1.0,
+        "rad/s",
+        "angular frequency omega of the periodic force",
+        nonnegative(),
+        plausible=(0.0, 1e4),
     )
     theta0: float = param(-0.05, "rad", "initial pendulum angle (paper: -0.05)")
-    x0: float = param(0.0, "m", "initial cart position")
-    x_ref: float = param(0.0, "m", "cart set-point (regulation to a constant; theta_d = 0)")
+    x0: float = param(0.0, "m", "initial cart position", plausible=(-1e3, 1e3))
+    x_ref: float = param(
+        0.0, "m", "cart set-point (regulation to a constant; theta_d = 0)", plausible=(-1e3, 1e3)
+    )
 
 
 SCENARIOS: dict[str, Scenario] = {

@@ -172,6 +172,9 @@ def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Tra
     bad, reason = failure(candidate, params.limits)
     fails_now = alive & bad
     keep = carry.failed | fails_now
+    acc = metrics_lib.add_crossing(
+        acc, fails_now, candidate[0] - params.scenario.x_ref, candidate[2]
+    )  # the sample that failed counts in the maxima
     new = Carry(
         state=jnp.where(keep, x, candidate),
         controller=jax.tree.map(lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl),

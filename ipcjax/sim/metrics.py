@@ -8,7 +8,11 @@ Conventions:
   (``n + 1`` samples, ``t = 0`` included, eq. 54); control metrics cover the ``n`` held
   inputs ``u_0 ... u_(n-1)``.
 - A failed rollout's metrics cover the samples before its failure (its frozen tail is not
-  averaged in); statistics treat it as a failure, never as a number.
+  averaged in: a frozen-state convention, holding the last state to ``T``, would give RMS
+  values several times larger); the maxima ``max_abs_theta`` and ``max_abs_x`` also count
+  the failing sample itself (:func:`add_crossing`), so an angle-limit failure reports a
+  maximum beyond the limit. Statistics treat a failed rollout as a failure, never as a
+  number.
 - Settling time is the last sample time at which the error was outside its band; a rollout
   still outside at ``T``, or failed, is *not settled* (``nan``, censored).
 - Missing values are ``nan``: settling time of an unsettled rollout, ``estimation_rms``
@@ -37,6 +41,7 @@ __all__ = [
     "init",
     "add_state",
     "add_control",
+    "add_crossing",
     "finalize",
     "to_dict",
 ]
@@ -150,6 +155,21 @@ def add_state(
         last_out_theta=jnp.where(alive & out_theta, t, acc.last_out_theta),
         out_at_last_x=jnp.where(alive, out_x, acc.out_at_last_x),
         out_at_last_theta=jnp.where(alive, out_theta, acc.out_at_last_theta),
+    )
+
+
+def add_crossing(acc: Accumulator, fails_now, e_x, e_theta) -> Accumulator:
+    """Fold the failing sample's errors into the maxima only: a rollout that fails on
+    the angle limit reports ``max_abs_theta`` beyond it, the value that failed. A
+    non-finite error is not a magnitude (``failure_reason`` says non-finite) and is left
+    out. The RMS values keep the samples before the failure (module docstring)."""
+
+    def peak(old, e):
+        v = jnp.abs(e)
+        return jnp.where(fails_now & jnp.isfinite(v), jnp.maximum(old, v), old)
+
+    return acc._replace(
+        max_abs_x=peak(acc.max_abs_x, e_x), max_abs_theta=peak(acc.max_abs_theta, e_theta)
     )
 
 

@@ -94,6 +94,12 @@ class SimConfig:
             )
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise BadInput(f"substeps = {self.substeps!r}: must be an integer >= 1")
+        if self.n_steps * self.substeps > MAX_STEPS:  # the work is in integration steps
+            raise BadInput(
+                f"substeps = {self.substeps}: {self.n_steps:,} samples x {self.substeps:,} "
+                f"substeps = {self.n_steps * self.substeps:.3g} integration steps; at most "
+                f"{MAX_STEPS:.0e} per rollout (shorten T or use fewer substeps)"
+            )
         if self.disturbance_channel not in CHANNELS:
             raise BadInput(
                 f"disturbance_channel = {self.disturbance_channel!r}: must be one of "
@@ -149,7 +155,11 @@ class SimParams:
     plant: PlantParams = PlantParams()
     scenario: Scenario = Scenario()
     dt: float = param(
-        1e-3, "s", "control sample time, the zero-order-hold period (SPEC §2)", positive()
+        1e-3,
+        "s",
+        "control sample time, the zero-order-hold period (SPEC §2)",
+        positive(),
+        plausible=(1e-6, 0.1),
     )
     limits: Limits = Limits()
     settling: Settling = Settling()

@@ -95,6 +95,11 @@ class Axis:
         ):
             raise BadInput(f"{where}: num = {self.num!r}: must be an integer >= 1")
 
+    @property
+    def size(self) -> int | None:
+        """Grid points along this axis (``None``: a range without ``num``)."""
+        return len(self.values) if self.values is not None else self.num
+
     def grid(self) -> np.ndarray:
         if self.values is not None:
             return np.asarray(self.values)
@@ -138,6 +143,9 @@ class SweepDesign:
         surrogates: also compute the smooth surrogate metrics (columns
             ``soft_max_abs_theta`` ...; the worst-case search's Monte Carlo baseline ranks
             by them); off by default, a sweep's table holds SPEC §8's metrics.
+        allow_implausible: accept values outside a name's plausible range (``ipcjax
+            params`` lists them; a mass scale of 10^4 is refused unless this is on), as
+            long as they are inside its allowed range.
     """
 
     axes: tuple[Axis, ...]
@@ -157,6 +165,7 @@ class SweepDesign:
     first_seed: int = 0
     dtype: str = "float64"
     surrogates: bool = False
+    allow_implausible: bool = False
 
     def __post_init__(self):
         for name in ("axes", "controllers", *_OPTION_LISTS):
@@ -179,10 +188,18 @@ class SweepDesign:
         both = set(names) & set(self.values)
         if both:
             raise BadInput(f"{sorted(both)[0]} is both an axis and a fixed value: use one")
-        sets = {n: set(space.info(n).sets or (n,)) for n in names + list(self.values)}
-        for a, b in itertools.combinations(sets, 2):
-            if sets[a] & sets[b]:
-                raise BadInput(f"{a} and {b} both set {sorted(sets[a] & sets[b])[0]}: use one")
+        if "dt" in names or "dt" in self.values:  # n_steps = T / dt is one per sweep
+            raise BadInput(
+                "dt: the sample time is the design's own dt key (it fixes the number of "
+                "samples T/dt, one per sweep), not an axis or a set value; run one sweep per dt"
+            )
+        space.check_distinct(names + list(self.values))
+        with space.implausible_allowed(self.allow_implausible):
+            for a in self.axes:  # the ends (or values) of each axis: every row lies within
+                ends = a.values if a.values is not None else (a.low, a.high)
+                space.info(a.name).check(np.asarray(ends, float), f"axis {a.name}")
+            for name, value in self.values.items():
+                space.info(name).check(value, f"set {name}")
         if not self.controllers:
             raise BadInput("controllers = []: must name at least one controller")
         for c in self.controllers:
@@ -237,6 +254,24 @@ class SweepDesign:
         for spec in self.structures():
             for n in names + list(self.values):
                 space.info(n, spec)  # raises if this controller has no such name
+
+    def n_design_points(self) -> int:
+        """Rows of :meth:`points`, counted without drawing them."""
+        if self.kind == "grid":
+            return math.prod(a.size or 0 for a in self.axes)
+        if self.kind == "zip":
+            return self.axes[0].size
+        return self.n_points
+
+    def rollouts_per_structure(self) -> list[int]:
+        """Rollouts of each of :meth:`structures` (its seeds, if it draws any, per point)."""
+        n = self.n_design_points()
+        return [n * (self.seeds if s.uses_key else 1) for s in self.structures()]
+
+    def n_rollouts(self) -> int:
+        """Rows of :func:`rollout_table`, counted without building it (a 10^9-row design
+        is refused in milliseconds, not after minutes and gigabytes)."""
+        return sum(self.rollouts_per_structure())
 
     def points(self) -> pd.DataFrame:
         """The design points, one column per axis."""
@@ -339,6 +374,7 @@ _TOP_KEYS = {
     "first_seed",
     "dtype",
     "surrogates",
+    "allow_implausible",
 }
 _AXIS_KEYS = {"low", "high", "num", "values", "log"}
 

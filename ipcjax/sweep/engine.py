@@ -37,7 +37,12 @@ from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lane
 from ipcjax.sim.metrics import METRIC_NAMES, SPEC_METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
-from ipcjax.sweep.interrupt import deferred_interrupts, raise_if_interrupted
+from ipcjax.sweep.interrupt import (
+    Interrupted,
+    deferred_interrupts,
+    raise_if_interrupted,
+    wait_for,
+)
 from ipcjax.sweep.store import (
     MANIFEST_FILE,
     ROLLOUTS_FILE,
@@ -56,6 +61,8 @@ __all__ = [
     "evaluate_points",
     "read_rollouts",
     "check_design",
+    "check_size",
+    "check_points",
     "prepare_folder",
     "chunk_runner",
     "params_for_rows",
@@ -69,13 +76,17 @@ def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
     base = SimParams(
         gains=spec.entry.gains(), scenario=named_scenario(design.scenario), dt=design.dt
     )
-    base = space.update(base, design.values, {n: f"set {n}" for n in design.values})
-    return space.update(base, design.gains.get(spec.name, {}))
+    with space.implausible_allowed(design.allow_implausible):
+        base = space.update(base, design.values, {n: f"set {n}" for n in design.values})
+        return space.update(base, design.gains.get(spec.name, {}))
 
 
-def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFrame) -> SimParams:
+def params_for_rows(
+    design: SweepDesign, spec: ControllerSpec, rows: pd.DataFrame, label: str = "axis"
+) -> SimParams:
     """Batched :class:`SimParams` of ``spec`` for a block of rows (leading axis = rows);
-    each axis column is set by name (:func:`ipcjax.space.set`), checked as a whole."""
+    each axis column is set by name (:func:`ipcjax.space.set`), checked as a whole
+    (a message names ``"<label> <name>"``)."""
     n = len(rows)
     batch = jax.tree.map(
         lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)),
@@ -83,8 +94,10 @@ def params_for_rows(design: SweepDesign, spec: ControllerSpec, rows: pd.DataFram
     )
     labels = {n: f"set {n}" for n in design.values}
     for axis in design.axes:
-        labels[axis.name] = f"axis {axis.name}"
-        batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), labels[axis.name])
+        labels[axis.name] = f"{label} {axis.name}"
+        with space.implausible_allowed(design.allow_implausible):
+            values = rows[axis.name].to_numpy(float)
+            batch = space.set(batch, axis.name, values, labels[axis.name])
     check_initial_state(batch, labels)
     return batch
 
@@ -185,6 +198,18 @@ def _structures(design: SweepDesign, table: pd.DataFrame):
 
 def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
     """The rows of one chunk with their metrics (one call of the compiled runner)."""
+    return _frame(design, block, _dispatch(design, spec, block, devs, lanes))
+
+
+def _frame(design, block: pd.DataFrame, m) -> pd.DataFrame:
+    """The rows of a chunk beside their computed metrics ``m`` (waits for them)."""
+    return pd.concat(
+        [block.reset_index(drop=True), _metrics_frame(m, len(block), design.surrogates)], axis=1
+    )
+
+
+def _dispatch(design, spec, block: pd.DataFrame, devs, lanes):
+    """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
     config = SimConfig(
         controller=spec,
         n_steps=n_steps_for(design.T, design.dt),
@@ -195,10 +220,7 @@ def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
     params = params_for_rows(design, spec, block)
     keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
     params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
-    m = runner(params, keys)
-    return pd.concat(
-        [block.reset_index(drop=True), _metrics_frame(m, len(block), design.surrogates)], axis=1
-    )
+    return runner(params, keys)
 
 
 def evaluate(
@@ -256,6 +278,19 @@ def evaluate_points(
     return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
 
 
+def check_points(
+    base: SweepDesign, controller: str | ControllerSpec, points: pd.DataFrame, label="point"
+) -> None:
+    """Check that every row of ``points`` makes a valid rollout of ``controller`` on
+    ``base`` (ranges, initial state), computing nothing."""
+    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    names = [c for c in points.columns if c != "seed"]
+    for name in names:
+        space.info(name, spec)
+    design = _with_axes(dataclasses.replace(base, controllers=(spec.name,)), names)
+    params_for_rows(design, spec, points.reset_index(drop=True), label)
+
+
 def _with_axes(design: SweepDesign, names) -> SweepDesign:
     """``design`` with axes over ``names`` (values irrelevant: rows carry them)."""
     axes = tuple(Axis(n, values=(float(space.info(n).default),)) for n in names)
@@ -283,16 +318,46 @@ def check_design(design: SweepDesign) -> int:
     return len(_checked_table(design))
 
 
-def _checked_table(design: SweepDesign) -> pd.DataFrame:
-    """:func:`check_design`, returning the design's row table."""
+# Memory of one row of the design's table while it is built and checked (measured: 257
+# bytes per row in the finished table, 1.1 M rows of two controllers; twice that for the
+# copies pandas makes on the way).
+_ROW_BYTES = 600
+
+
+def _memory_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not POSIX: no check
+        return None
+
+
+def check_size(design: SweepDesign) -> int:
+    """The limits on a design's work, checked from its counts alone (before any row is
+    built): total closed-loop steps, and memory for the row table. Returns the number of
+    rollouts."""
     n_steps = n_steps_for(design.T, design.dt)
-    table = rollout_table(design)
-    if len(table) * n_steps > MAX_SWEEP_STEPS:
+    n = design.n_rollouts()
+    if n * n_steps > MAX_SWEEP_STEPS:
         raise BadInput(
-            f"{len(table)} rollouts x {n_steps} samples = {len(table) * n_steps:.3g} "
+            f"{n:,} rollouts x {n_steps:,} samples = {n * n_steps:.3g} "
             f"closed-loop steps: at most {MAX_SWEEP_STEPS:.0e} per sweep (weeks of compute); "
             "shorten T or use fewer points or seeds"
         )
+    memory = _memory_bytes()
+    if memory is not None and n * _ROW_BYTES > memory / 2:
+        raise BadInput(
+            f"{n:,} rollouts: the design's row table needs about "
+            f"{n * _ROW_BYTES / 2**30:.1f} GiB, more than half of this machine's "
+            f"{memory / 2**30:.0f} GiB; use fewer points or seeds, or split the design into "
+            "several (first_seed sets where each one's seeds start)"
+        )
+    return n
+
+
+def _checked_table(design: SweepDesign) -> pd.DataFrame:
+    """:func:`check_design`, returning the design's row table."""
+    check_size(design)
+    table = rollout_table(design)
     for _, spec, rows in _structures(design, table):
         for start in range(0, len(rows), _CHECK_ROWS):
             params_for_rows(design, spec, rows.iloc[start : start + _CHECK_ROWS])
@@ -320,7 +385,8 @@ def run_sweep(
     written to ``out/chunks/`` as soon as it is computed, and the final
     ``out/rollouts.parquet`` is streamed from them, so memory does not grow with the number
     of rollouts (beyond the row table of the design). Ctrl-C or SIGTERM stops the sweep
-    after the chunk in flight with :class:`~ipcjax.sweep.interrupt.Interrupted`; the
+    within seconds with :class:`~ipcjax.sweep.interrupt.Interrupted` (the chunk in flight
+    is kept if it ends within ``GRACE_S`` of the signal, else given up); the
     chunks on disk stay valid and ``resume=True`` continues from them (an unreadable chunk
     is computed again, with a note).
 
@@ -362,8 +428,6 @@ def run_sweep(
     rank, n_proc = jax.process_index(), jax.process_count()
     if rank == 0:  # the others would see process 0's new folder as "a sweep already"
         check_folder(out, resume=resume, overwrite=overwrite)  # before the announcement
-    if on_start is not None:
-        on_start(total, n_steps_for(design.T, design.dt), devs)
     chunk_dir = out / "chunks"
     manifest = {"design": design.to_dict(), "chunk_size": chunk_size, "lanes": lanes}
     manifest_path = out / MANIFEST_FILE
@@ -372,8 +436,11 @@ def run_sweep(
         if old != json.loads(json.dumps(manifest)):  # tuples come back as lists
             raise BadInput(
                 f"--resume: {str(out)!r} holds a different sweep (design, chunk "
-                "size or lanes differ); use a new --out or drop --resume"
+                "size or lanes differ); use a new --out, or --overwrite instead of --resume "
+                "to replace it"
             )
+    if on_start is not None:
+        on_start(total, n_steps_for(design.T, design.dt), devs)
     if rank == 0:
         prepare_folder(out, resume=resume, overwrite=overwrite)
         chunk_dir.mkdir(parents=True, exist_ok=True)
@@ -385,22 +452,29 @@ def run_sweep(
     bar = tqdm(total=total, unit="rollout", disable=quiet or rank > 0, smoothing=0.1)
     paths, g, saved = [], 0, 0
     with deferred_interrupts() as flag:
-        for s_idx, spec, rows in _structures(design, table):
-            for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
-                block = rows.iloc[start : start + chunk_size]
-                path = chunk_dir / f"s{s_idx:02d}-c{c_idx:06d}.parquet"
-                paths.append(path)
-                mine, g = g % n_proc == rank, g + 1
-                done = resume and path.exists() and read_chunk(path, block) is not None
-                if mine and not done:
-                    frame = _chunk(design, spec, block, devs, lanes)
-                    write_parquet(frame, path, {"chunk": path.stem})
-                    if on_chunk is not None:
-                        on_chunk(path.stem)
-                saved += len(block) if mine else 0
-                bar.update(len(block))
-                raise_if_interrupted(flag, saved, total, chunk_dir)
-        bar.close()
+        try:  # the bar ends its line first, so that a message starts on its own
+            for s_idx, spec, rows in _structures(design, table):
+                for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
+                    block = rows.iloc[start : start + chunk_size]
+                    path = chunk_dir / f"s{s_idx:02d}-c{c_idx:06d}.parquet"
+                    paths.append(path)
+                    mine, g = g % n_proc == rank, g + 1
+                    done = resume and path.exists() and read_chunk(path, block) is not None
+                    if mine and not done:
+                        m = _dispatch(design, spec, block, devs, lanes)
+                        if not wait_for(m, flag):  # a signal, and the chunk is still running
+                            raise Interrupted(
+                                flag.signum, saved, total, chunk_dir, lost=len(block),
+                                in_flight=True,
+                            )  # fmt: skip
+                        write_parquet(_frame(design, block, m), path, {"chunk": path.stem})
+                        if on_chunk is not None:
+                            on_chunk(path.stem)
+                    saved += len(block) if mine else 0
+                    bar.update(len(block))
+                    raise_if_interrupted(flag, saved, total, chunk_dir)
+        finally:
+            bar.close()
         _barrier("ipcjax-sweep-chunks")  # every chunk is on disk
         if rank > 0:
             return None
@@ -411,11 +485,14 @@ def run_sweep(
             "lanes": lanes,
         }
         write_final(paths, out / ROLLOUTS_FILE, metadata)
-    if csv:
-        tmp = out / "rollouts.csv.tmp"
-        first = True
-        for batch in pq.ParquetFile(out / ROLLOUTS_FILE).iter_batches(batch_size=65_536):
-            batch.to_pandas().to_csv(tmp, index=False, header=first, mode="w" if first else "a")
-            first = False
-        os.replace(tmp, out / "rollouts.csv")
+        if csv:
+            tmp = out / "rollouts.csv.tmp"
+            first = True
+            for batch in pq.ParquetFile(out / ROLLOUTS_FILE).iter_batches(batch_size=65_536):
+                frame = batch.to_pandas()
+                frame.to_csv(tmp, index=False, header=first, mode="w" if first else "a")
+                first = False
+            os.replace(tmp, out / "rollouts.csv")
+        # A signal while the final table was written: it is complete, but say so and stop.
+        raise_if_interrupted(flag, total, total, out, done_hint=f"{ROLLOUTS_FILE} is complete")
     return read_rollouts(out)[0] if load else None

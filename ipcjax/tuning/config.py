@@ -81,8 +81,8 @@ class TuneConfig:
             raise BadInput(f"cvar_level = {self.cvar_level!r}: must be in (0, 1)")
         for name, v, ok, allowed in (
             ("steps", self.steps, isinstance(self.steps, int) and self.steps >= 1, ">= 1"),
-            ("learning_rate", self.learning_rate, _positive(self.learning_rate), "> 0"),
-            ("clip", self.clip, _positive(self.clip), "> 0"),
+            ("learning_rate", self.learning_rate, _positive(self.learning_rate), "> 0, finite"),
+            ("clip", self.clip, _positive(self.clip), "> 0, finite"),
         ):
             if isinstance(v, bool) or not ok:
                 raise BadInput(f"{name} = {v!r}: must be {allowed}")

@@ -24,9 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from ipcjax.figures import save_figure
 from ipcjax.gainsfile import write_gains
 from ipcjax.report import number_text
 from ipcjax.sweep.engine import run_sweep
+from ipcjax.sweep.interrupt import raise_pending
 from ipcjax.sweep.stats import censored_median
 from ipcjax.tuning.config import TuneConfig
 from ipcjax.tuning.objective import Objective, training_set
@@ -75,6 +77,7 @@ def run_tuning(
 
     def progress(method):
         def show(step):
+            raise_pending()  # a Ctrl-C/SIGTERM that JAX's dispatch swallowed stops here
             note = "  SKIPPED: non-finite loss or gradient" if step.skipped else ""
             grad = "" if np.isnan(step.grad_norm) else f"  |grad| {step.grad_norm:9.3g}"
             log(
@@ -119,7 +122,9 @@ def run_tuning(
         for name, design in cfg.heldout.items():
             d = dataclasses.replace(design, gains={cfg.controller: values})
             folder = out / "heldout" / _slug(method) / name
-            df = run_sweep(d, folder, quiet=True)
+            # a tuning run's folder is its own: a rerun replaces its held-out sweeps
+            df = run_sweep(d, folder, quiet=True, overwrite=True)
+            raise_pending()
             frames.append(df.assign(method=method, design=name, horizon=design.T))
     heldout = pd.concat(frames, ignore_index=True)
     heldout.to_csv(out / "heldout_rollouts.csv", index=False)
@@ -266,6 +271,9 @@ def _loss_figure(searches, cfg, per_eval, out: Path):
         (line,) = ax.plot(x, y, lw=0.8, alpha=0.45, marker="." if len(x) < 60 else None)
         ax.plot(x, best, lw=1.8, color=line.get_color(), label=f"{method}: best {s.loss:.3g}")
     ax.set_yscale("log")
+    finite = [st.loss for s in searches.values() for st in s.history if np.isfinite(st.loss)]
+    if finite and max(finite) > 1:  # a labelled decade above the data, so values > 1 read
+        ax.set_ylim(top=10 ** np.ceil(np.log10(max(finite) * 1.05)))
     ax.set_xlabel(f"rollouts spent ({per_eval} per evaluation, T = {cfg.train.T:g} s each)")
     ax.set_ylabel("training objective (1 = starting gains)")
     ax.set_title(
@@ -276,7 +284,7 @@ def _loss_figure(searches, cfg, per_eval, out: Path):
     ax.legend(fontsize=8)
     fig.tight_layout()
     for ext in ("png", "pdf"):
-        fig.savefig(out / f"loss_curve.{ext}", dpi=120)
+        save_figure(fig, out / f"loss_curve.{ext}")
     plt.close(fig)
 
 
@@ -310,5 +318,5 @@ def _heldout_figure(df, cfg, out: Path):
     fig.suptitle(f"{cfg.controller}: held-out angle RMS by gain set (10 s rollouts)", fontsize=10)
     fig.tight_layout()
     for ext in ("png", "pdf"):
-        fig.savefig(out / f"heldout.{ext}", dpi=120)
+        save_figure(fig, out / f"heldout.{ext}")
     plt.close(fig)

@@ -1,6 +1,6 @@
 """Worst-case search and failure boundaries on the nonlinear closed loop: gradient ascent
-against the uncertainty (falsification), Latin-hypercube Monte Carlo at equal cost, and
-critical values by bracketing and bisection."""
+against the uncertainty (falsification), Latin-hypercube Monte Carlo and the box's corners
+at equal cost, and critical values by bracketing and bisection."""
 
 from ipcjax.worstcase.box import PAPER_BOX, Box, box_from_dict, load_box
 from ipcjax.worstcase.search import (

@@ -18,6 +18,7 @@ A box file (TOML) has one table per name, with ``low``, ``high`` and optionally
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -52,15 +53,34 @@ class Box:
                 v = getattr(d, end)
                 if not (decl.range.contains(v) or v == decl.range.low):
                     raise BadInput(f"box {d.name}: {end} = {v:g}: must be {decl.allowed}")
+                decl.check_plausible(v, f"box {d.name}: {end}")
 
     @property
     def names(self) -> list[str]:
         return [d.name for d in self.dims]
 
-    def check(self, controller) -> None:
-        """Every name must be a parameter of ``controller`` (its gains differ)."""
+    def corners(self) -> pd.DataFrame:
+        """The ``2^d`` corners (for ``d > 12``, the two ends of each dimension with the
+        others at their low end): where a box's validity is decided, since every check
+        (ranges, the initial state inside the failure limits) is one of bounds."""
+        ends = [(d.low, d.high) for d in self.dims]
+        if len(ends) <= 12:
+            return pd.DataFrame(list(itertools.product(*ends)), columns=self.names)
+        rows = [[lo for lo, _ in ends]]
+        for k, (_, hi) in enumerate(ends):
+            rows.append([hi if j == k else lo for j, (lo, _) in enumerate(ends)])
+        return pd.DataFrame(rows, columns=self.names)
+
+    def check(self, controller, base=None) -> None:
+        """Every name must be a parameter of ``controller`` (its gains differ); with a
+        ``base`` design, every corner must make a valid rollout of it (checked before any
+        work, not on a random sample inside)."""
         for n in self.names:
             space.info(n, controller)
+        if base is not None:
+            from ipcjax.sweep.engine import check_points
+
+            check_points(base, controller, self.corners(), label="box corner")
 
     def from_unit(self, u: np.ndarray) -> pd.DataFrame:
         """Values for points ``u`` (shape ``(n, d)``) of the unit cube."""

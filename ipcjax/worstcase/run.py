@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ipcjax.figures import save_figure
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.engine import evaluate_points
@@ -25,9 +26,11 @@ DEFAULT_RANGES = {
     "cart_mass_scale": (0.05, 20.0, True),
     "pole_mass_scale": (0.05, 20.0, True),
     "length_scale": (0.1, 10.0, True),
-    "shock_amplitude": (0.0, 100.0, False),
+    # 0-20 N: every tested controller's tolerable shock lies within it (LQR's is ~10 N at
+    # nominal mass), so a 2-D boundary fills the figure instead of its bottom 5 %
+    "shock_amplitude": (0.0, 20.0, False),
     "shock_duration": (0.0, 5.0, False),
-    "periodic_amplitude": (0.0, 100.0, False),
+    "periodic_amplitude": (0.0, 20.0, False),
     "periodic_frequency": (0.1, 100.0, True),
     "theta0": (0.0, 0.99, False),
 }
@@ -67,10 +70,15 @@ def compare_searches(
         )
         outcomes[("gradient", s)] = g
         todo = [g]
-        if compare:
+        if compare:  # two baselines at the gradient search's cost in rollouts
             m = monte_carlo(controller, box, rollouts=g.rollouts, kind=kind, base=base, seed=s)
+            c = monte_carlo(
+                controller, box, rollouts=g.rollouts, kind=kind, base=base, seed=s,
+                corners_first=True,
+            )  # fmt: skip
             outcomes[("monte carlo", s)] = m
-            todo.append(m)
+            outcomes[("corners", s)] = c
+            todo += [m, c]
         per_grad = g.seconds / ((steps + 1) * starts)
         for o in todo:
             w = o.worst
@@ -97,6 +105,8 @@ def compare_searches(
             + (
                 f"; Monte Carlo worst {m.worst.confirmed_severity:.4g}"
                 f"{' (failed)' if m.worst.failed else ''}, {m.failing_distinct} failing points"
+                f"; corners worst {c.worst.confirmed_severity:.4g}"
+                f"{' (failed)' if c.worst.failed else ''}, {c.failing_distinct} failing points"
                 if compare
                 else ""
             )
@@ -122,7 +132,7 @@ def write_worst_case(controller, box, comparison, outcomes, kind, out: str | Pat
     for s in sorted({s for _, s in outcomes}):
         pair = {o.method: o for (_, ss), o in outcomes.items() if ss == s}
         fig = search_figure(pair, controller, kind)
-        fig.savefig(out / f"search_seed{s}.png", dpi=120)
+        save_figure(fig, out / f"search_seed{s}.png")
         plt.close(fig)
     g = next(o for (m, _), o in outcomes.items() if m == "gradient")
     worst = g.worst
@@ -190,7 +200,7 @@ def run_boundary(
         curve.to_csv(out / "boundary.csv", index=False)
         grid_df.to_csv(out / "grid.csv", index=False)
         fig = boundary_figure(grid_df, curve, x.name, y.name, controller)
-        fig.savefig(out / f"boundary_{x.name}_{y.name}.png", dpi=120)
+        save_figure(fig, out / f"boundary_{x.name}_{y.name}.png")
         plt.close(fig)
     return {
         "controller": controller,

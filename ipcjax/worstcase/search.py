@@ -23,6 +23,7 @@ on the 2-core CI machine); each comparison also measures the ratio and reports i
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 
 import jax
@@ -272,21 +273,47 @@ def monte_carlo(
     seed: int = 0,
     keep: int = 10,
     sharpness: float = SHARPNESS,
+    corners_first: bool = False,
 ) -> SearchOutcome:
-    """A Latin hypercube of ``rollouts`` points of ``box``, run by the sweep engine."""
+    """A Latin hypercube of ``rollouts`` points of ``box``, run by the sweep engine.
+
+    ``corners_first``: the box's ``2^d`` corners come first (the first thing an engineer
+    tries: every parameter at an extreme at once), Latin-hypercube points fill the rest of
+    ``rollouts``; with fewer rollouts than corners, that many distinct corners at random.
+    """
+    d = len(box.dims)
+    u = qmc.LatinHypercube(d=d, seed=seed).random(rollouts)
+    if not corners_first:
+        return _points_search(
+            "Latin-hypercube Monte Carlo", controller, box, u, kind, base, keep, sharpness
+        )
+    rng = np.random.default_rng(seed)
+    if d > 20:  # 2^d beyond counting: random corners (repeats are negligible)
+        corners = rng.integers(0, 2, (rollouts, d)).astype(float)
+    else:
+        corners = np.array(list(itertools.product((0.0, 1.0), repeat=d)))
+        if len(corners) > rollouts:
+            corners = corners[rng.permutation(len(corners))[:rollouts]]
+    u = np.vstack([corners, u[: rollouts - len(corners)]])
+    return _points_search(
+        "corners, then Latin hypercube", controller, box, u, kind, base, keep, sharpness
+    )
+
+
+def _points_search(method, controller, box, u, kind, base, keep, sharpness) -> SearchOutcome:
+    """Run the unit-cube points ``u`` of ``box`` in order (one batch); rank them."""
     spec = ControllerSpec(controller)
     box.check(spec)
     design = _design(base, controller, sharpness)
-    u = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(rollouts)
     start = time.perf_counter()
     df = evaluate_points(design, spec, box.from_unit(u)).drop(columns=["seed"])
     seconds = time.perf_counter() - start
     fails = df[df.failed]
     first = None if fails.empty else int(fails.rollout.min()) + 1
     return SearchOutcome(
-        "Latin-hypercube Monte Carlo",
+        method,
         _rank(df.drop(columns=["rollout"]), kind, design.T).head(keep).reset_index(drop=True),
-        rollouts,
+        len(u),
         first,
         distinct(box.to_unit(fails)) if len(fails) else 0,
         seconds,
