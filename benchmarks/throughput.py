@@ -316,6 +316,16 @@ def peak_flops() -> float:
     return n_dev * 4096 * 500 * chains * (2 * depth + 2) / seconds
 
 
+def _rate(r: float) -> str:
+    """``12.34 M``; ``n/a`` where a marginal rate came out <= 0 (two timings too close to
+    tell apart: the smoke run's tiny horizons on a loaded machine)."""
+    return f"{r / 1e6:.2f} M" if r > 0 else "n/a"
+
+
+def _ratio(a: float, b: float, digits: int = 2) -> str:
+    return f"{a / b:.{digits}f}x" if a > 0 and b > 0 else "n/a"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="two batch sizes, short horizons (~3 min)")
@@ -391,8 +401,8 @@ def main(argv=None) -> int:
             npy = numpy_rate(c, b, 20 if args.smoke else 200)
             rates[(c, b)] = (j64, j32, npy, nba)
             say(
-                f"| {c} | {b} | {j64 / 1e6:.2f} M | {j32 / 1e6:.2f} M | {npy / 1e6:.2f} M | "
-                f"{nba / 1e6:.2f} M | {j64 / npy:.1f}x | {j64 / nba:.2f}x | {j32 / j64:.2f}x |"
+                f"| {c} | {b} | {_rate(j64)} | {_rate(j32)} | {_rate(npy)} | {_rate(nba)} | "
+                f"{_ratio(j64, npy, 1)} | {_ratio(j64, nba)} | {_ratio(j32, j64)} |"
             )
     say()
     T_one = 1.0 if args.smoke else 10.0
@@ -429,7 +439,7 @@ def main(argv=None) -> int:
     allr = rates[("elm-hnftsm", ref_batch)][0]
     say(
         f"- 1 -> {len(devices)} host devices (ELM-HNFTSM, batch {ref_batch}): "
-        f"{one / 1e6:.2f} M -> {allr / 1e6:.2f} M steps/s ({allr / one:.2f}x)."
+        f"{_rate(one)} -> {_rate(allr)} steps/s ({_ratio(allr, one)})."
     )
     horizons = (0.1, 0.5) if args.smoke else (2.0, 20.0)
     rss = {T: peak_rss_mib(ref_batch, T) for T in horizons}
