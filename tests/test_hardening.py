@@ -767,3 +767,12 @@ def test_an_interrupted_tune_says_what_to_type_and_leaves_no_empty_folder(tmp_pa
     assert line.startswith("ipcjax: interrupted by SIGTERM: tuning stopped, nothing was saved")
     assert "run again: ipcjax tune --controller hnftsm" in line and "run_sweep" not in line
     assert not out.exists()
+
+
+def test_a_design_file_can_widen_the_plausible_range():
+    from ipcjax.sweep.engine import check_design
+
+    raw = _small_dict(axes={"mass_scale": {"values": [1.0, 200.0]}})
+    with pytest.raises(ValueError, match="axis mass_scale = 200: must be in \\[0.01, 100\\]"):
+        design_from_dict(raw)
+    assert check_design(design_from_dict({**raw, "allow_implausible": True})) == 2

@@ -93,11 +93,10 @@ def params_for_rows(
         base_params(design, spec),
     )
     labels = {n: f"set {n}" for n in design.values}
-    for axis in design.axes:
-        labels[axis.name] = f"{label} {axis.name}"
-        with space.implausible_allowed(design.allow_implausible):
-            values = rows[axis.name].to_numpy(float)
-            batch = space.set(batch, axis.name, values, labels[axis.name])
+    with space.implausible_allowed(design.allow_implausible):
+        for axis in design.axes:
+            labels[axis.name] = f"{label} {axis.name}"
+            batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), labels[axis.name])
     check_initial_state(batch, labels)
     return batch
 
