@@ -345,7 +345,10 @@ sys.exit(main(sys.argv[2:]))
 """
 
 
-@pytest.mark.parametrize("sig", [pytest.param("SIGINT", marks=pytest.mark.slow), "SIGTERM"])
+# 11-12 s each: with the slow tests; the default suite interrupts a sweep in
+# test_sigterm_in_a_long_chunk_gives_it_up_within_seconds
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_an_interrupt_saves_the_chunks_and_prints_the_resume_command(tmp_path, sig):
     cfg = config(tmp_path, values="[0.5, 0.75, 1.0, 1.5, 2.0, 3.0]")
     out = tmp_path / "o"

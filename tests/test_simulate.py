@@ -315,7 +315,8 @@ def test_rms_theta_gradient_finite_for_every_gain_and_plant_parameter():
 
 GRADIENT_CASES = [
     ("hnftsm", ("gains.k1", "gains.phi", "gains.zeta2", "plant.L", "plant.M", "mass_scale")),
-    ("elm-hnftsm", ("gains.eta", "gains.k2")),
+    # 8-10 s: with the slow tests, which CI runs (HNFTSM and LQR stay in the default suite)
+    pytest.param("elm-hnftsm", ("gains.eta", "gains.k2"), marks=pytest.mark.slow),
     ("lqr", ("gains.q_theta", "gains.r", "plant.L")),  # through the Riccati solve
 ]
 
