@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 from pathlib import Path
 
@@ -170,11 +169,9 @@ def run_worst_case(args) -> int:
 
 
 def run_boundary(args) -> int:
-    import pandas as pd
-
     from ipcjax import space
     from ipcjax.sensitivity.inputs import Input
-    from ipcjax.sweep.engine import check_points
+    from ipcjax.worstcase.box import Box
     from ipcjax.worstcase.run import DEFAULT_RANGES, run_boundary
 
     def dim(name, given, flag):
@@ -207,10 +204,8 @@ def run_boundary(args) -> int:
 
     out = args.out or str(Path("results") / "boundary" / args.controller)
     check_output_folder(Path(out), "--out")
-    corners = [(x.low, x.high)] + ([(y.low, y.high)] if y is not None else [])
-    names = [x.name] + ([y.name] if y is not None else [])
-    corner_rows = pd.DataFrame(list(itertools.product(*corners)), columns=names)
-    check_points(_base(args), args.controller, corner_rows, "range corner")
+    ranges = Box((x,) if y is None else (x, y))
+    ranges.check(args.controller, _base(args), label="range corner")  # before any work
     result = run_boundary(
         args.controller,
         x,

@@ -71,7 +71,7 @@ class Box:
             rows.append([hi if j == k else lo for j, (lo, _) in enumerate(ends)])
         return pd.DataFrame(rows, columns=self.names)
 
-    def check(self, controller, base=None) -> None:
+    def check(self, controller, base=None, label: str = "box corner") -> None:
         """Every name must be a parameter of ``controller`` (its gains differ); with a
         ``base`` design, every corner must make a valid rollout of it (checked before any
         work, not on a random sample inside)."""
@@ -80,7 +80,7 @@ class Box:
         if base is not None:
             from ipcjax.sweep.engine import check_points
 
-            check_points(base, controller, self.corners(), label="box corner")
+            check_points(base, controller, self.corners(), label=label)
 
     def from_unit(self, u: np.ndarray) -> pd.DataFrame:
         """Values for points ``u`` (shape ``(n, d)``) of the unit cube."""
