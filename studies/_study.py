@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -64,7 +62,7 @@ def _run_one(name: str, make_design, args, out: Path, argv) -> int:
 
     from ipcjax.report import write_report
     from ipcjax.sweep.engine import run_sweep
-    from ipcjax.sweep.interrupt import Interrupted, terminate_like_ctrl_c
+    from ipcjax.sweep.interrupt import Interrupted, report_and_exit, terminate_like_ctrl_c
     from ipcjax.sweep.store import rollouts_dataset
 
     terminate_like_ctrl_c()
@@ -95,14 +93,9 @@ def _run_one(name: str, make_design, args, out: Path, argv) -> int:
         exc.done_hint = (
             f"rollouts.parquet is complete; make the report with: ipcjax summarize {out}"
         )
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
-        if exc.in_flight:  # a given-up chunk still runs on XLA's threads: do not wait for it
-            os._exit(exc.exit_status)
-        return exc.exit_status
+        return report_and_exit(exc, name)
     except KeyboardInterrupt as exc:  # SIGTERM too (terminate_like_ctrl_c)
-        signum = getattr(exc, "signum", signal.SIGINT)
-        print(f"{name}: interrupted by {signal.Signals(signum).name}", file=sys.stderr, flush=True)
-        os._exit(128 + signum)  # see ipcjax.cli._exit_now: no teardown under a running XLA
+        return report_and_exit(exc, name)
     print(
         f"{n} rollouts in {time.perf_counter() - start:.1f} s on "
         f"{meta['versions']['devices']} {meta['versions']['platform']} device(s); "

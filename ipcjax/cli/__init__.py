@@ -10,7 +10,6 @@ saying so, exit status 1, and the traceback in a log file for the report. An int
 from __future__ import annotations
 
 import os
-import signal
 import sys
 
 from ipcjax.cli._common import Parser, file_error
@@ -59,21 +58,11 @@ def _internal_error(exc: BaseException) -> int:
     return 1
 
 
-def _exit_now(status: int):
-    """End the process without tearing JAX down: a computation interrupted midway may
-    still run on XLA's threads, and the interpreter's shutdown then waits for it or
-    crashes (a segmentation fault after the message, measured). Every file ipcjax writes
-    is complete or absent (atomic writes), so nothing is lost by skipping the teardown."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)
-
-
 def main(argv=None) -> int:
     import matplotlib
 
     from ipcjax.errors import BadInput
-    from ipcjax.sweep.interrupt import Interrupted, terminate_like_ctrl_c
+    from ipcjax.sweep.interrupt import Interrupted, report_and_exit, terminate_like_ctrl_c
 
     terminate_like_ctrl_c()  # SIGTERM outside a sweep's chunks: a message and 143, as Ctrl-C
     matplotlib.use("Agg")  # the command line writes figures to files; it never shows one
@@ -96,15 +85,8 @@ def main(argv=None) -> int:
     except OSError as exc:
         print(f"ipcjax: error: {file_error(exc)}", file=sys.stderr)
         return 2
-    except Interrupted as exc:
-        print(f"ipcjax: {exc}", file=sys.stderr, flush=True)
-        if exc.in_flight:  # a given-up chunk still runs on XLA's threads: do not wait for it
-            _exit_now(exc.exit_status)
-        return exc.exit_status
-    except KeyboardInterrupt as exc:
-        signum = getattr(exc, "signum", signal.SIGINT)
-        print(f"ipcjax: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
-        _exit_now(128 + signum)
+    except (Interrupted, KeyboardInterrupt) as exc:  # SIGTERM too (terminate_like_ctrl_c)
+        return report_and_exit(exc, "ipcjax")
     except Exception as exc:  # noqa: BLE001 - everything else is our bug: say so
         return _internal_error(exc)
 

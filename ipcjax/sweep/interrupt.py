@@ -38,6 +38,7 @@ __all__ = [
     "terminate_like_ctrl_c",
     "raise_pending",
     "on_lost_signal",
+    "report_and_exit",
 ]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -217,3 +218,25 @@ def terminate_like_ctrl_c() -> None:
         for s in _SIGNALS:
             if signal.getsignal(s) is not signal.SIG_IGN:  # `nohup`, `cmd &`: left ignored
                 signal.signal(s, handler)
+
+
+def report_and_exit(exc: BaseException, prog: str) -> int:
+    """Print one line ``prog: ...`` for an :class:`Interrupted` or ``KeyboardInterrupt``
+    (:class:`Terminated`) and return its exit status (``128 + signal``).
+
+    Where a computation may still run on XLA's threads (a given-up chunk, or an exception
+    raised anywhere in JAX's code), the process ends at once instead (``os._exit``): the
+    interpreter's shutdown would wait for it or crash (a segmentation fault after the
+    message, measured). Every file ipcjax writes is complete or absent (atomic writes), so
+    skipping the teardown loses nothing.
+    """
+    if isinstance(exc, Interrupted):
+        text, status, now = str(exc), exc.exit_status, exc.in_flight
+    else:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        text, status, now = f"interrupted by {signal.Signals(signum).name}", 128 + signum, True
+    print(f"{prog}: {text}", file=sys.stderr, flush=True)
+    if now:
+        sys.stdout.flush()
+        os._exit(status)
+    return status
