@@ -38,6 +38,16 @@ def _use_every_core() -> None:
 _use_every_core()
 
 from ipcjax import space  # noqa: E402
+
+# What a plugin declares its gains with (docs/extending.md): a pytree dataclass whose
+# fields carry unit, range and description.
+from ipcjax._pytree import (  # noqa: E402
+    interval,
+    nonnegative,
+    param,
+    positive,
+    pytree_dataclass,
+)
 from ipcjax.api import build, jit_rollout, simulate  # noqa: E402
 from ipcjax.control import (  # noqa: E402
     CONTROLLERS,
@@ -51,26 +61,31 @@ from ipcjax.control import (  # noqa: E402
     unregister,
 )
 from ipcjax.model import SCENARIOS, PlantParams, Scenario  # noqa: E402
+from ipcjax.model.scenarios import register_scenario  # noqa: E402
 from ipcjax.sim import (  # noqa: E402
-    METRIC_NAMES,
+    Metric,
     Metrics,
+    Reduction,
     RolloutResult,
     SimConfig,
     SimParams,
     Trajectory,
+    metric_names,
     rollout,
 )
+from ipcjax.sim.metrics import register as register_metric  # noqa: E402
 
 __version__ = "0.2.0"
 
 __all__ = [
     "CONTROLLERS",
-    "METRIC_NAMES",
     "SCENARIOS",
     "ControlInfo",
     "Controller",
     "ControllerSpec",
+    "Metric",
     "Metrics",
+    "Reduction",
     "Model",
     "Option",
     "PlantParams",
@@ -80,8 +95,16 @@ __all__ = [
     "SimParams",
     "Trajectory",
     "build",
+    "interval",
+    "nonnegative",
+    "param",
+    "positive",
+    "pytree_dataclass",
     "jit_rollout",
+    "metric_names",
     "register",
+    "register_metric",
+    "register_scenario",
     "registered",
     "rollout",
     "simulate",

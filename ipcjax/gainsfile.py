@@ -23,10 +23,13 @@ from ipcjax._pytree import param_specs
 from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
 
-__all__ = ["read_gains", "write_gains", "gains_from_values"]
+__all__ = ["read_gains", "write_gains", "gains_from_values", "gain_name"]
 
 
-def _normalise(name: str) -> str:
+def gain_name(name: str) -> str:
+    """The dotted name of a gain, ``k1`` or ``gains.k1`` -> ``gains.k1`` (the one place the
+    prefix is added: gains files, designs, tuning files and ``--free``)."""
+    name = name.strip()
     return name if name.startswith("gains.") else f"gains.{name}"
 
 
@@ -36,7 +39,7 @@ def gains_from_values(controller: str, values: dict[str, float], where: str = ""
     specs = param_specs(cls)
     fields = {}
     for name, value in values.items():
-        field = _normalise(name)[len("gains.") :]
+        field = gain_name(name)[len("gains.") :]
         if field not in specs:
             takes = ", ".join(f"gains.{f}" for f in specs)
             raise BadInput(
@@ -91,7 +94,7 @@ def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, di
         raise BadInput(f"{where}holds gains of {name}, not of {controller}")
     gains = gains_from_values(name, raw["gains"], where)
     values = {f"gains.{f}": float(getattr(gains, f)) for f in param_specs(type(gains))}
-    given = {_normalise(n) for n in raw["gains"]}
+    given = {gain_name(n) for n in raw["gains"]}
     return name, {n: v for n, v in values.items() if n in given}
 
 
@@ -99,7 +102,7 @@ def write_gains(path: str | Path, controller: str, gains, provenance: dict | Non
     """Write every gain of ``gains`` (a gains pytree or a ``{name: value}`` mapping)."""
     if not isinstance(gains, dict):
         gains = {f"gains.{f}": float(getattr(gains, f)) for f in param_specs(type(gains))}
-    gains = {_normalise(n): float(v) for n, v in gains.items()}
+    gains = {gain_name(n): float(v) for n, v in gains.items()}
     for n, v in gains.items():
         if not math.isfinite(v):
             raise BadInput(f"{n} = {v}: a gains file holds finite numbers only")

@@ -18,13 +18,16 @@ import pyarrow.dataset as ds
 
 from ipcjax.control.registry import entry, option_names, registered, spec_label
 from ipcjax.figures.sweep import write_figures
-from ipcjax.sweep.stats import SUMMARY_METRICS, robustness_margin, summarize, worst_rollouts
+from ipcjax.sim.metrics import metric, summary_names
+from ipcjax.sweep.stats import robustness_margin, summarize, worst_rollouts
 from ipcjax.sweep.store import rollouts_dataset
 
 __all__ = ["write_report", "summary_markdown"]
 
-# What the statistics and figures read of each rollout (besides keys and axes).
-_COLUMNS = ("rollout", "seed", "failed", "failure_time", "settling_time_theta", *SUMMARY_METRICS)
+# What the statistics and figures read of each rollout (besides keys, axes and the metrics
+# declared summary=True); the summary table's own columns (the rest go below it).
+_COLUMNS = ("rollout", "seed", "failed", "failure_time", "settling_time_theta")
+_MAIN_TABLE = ("rms_theta", "rms_x", "control_energy")
 
 
 def number_text(v, digits: int = 4) -> str:
@@ -63,7 +66,9 @@ def _read_groups(path: Path, axes: list[str]):
     for batch in dataset.to_batches(columns=keys, use_threads=False):
         combos = pa.Table.from_batches([batch]).group_by(keys, use_threads=False).aggregate([])
         distinct.update(dict.fromkeys(tuple(r[k] for k in keys) for r in combos.to_pylist()))
-    columns = list(dict.fromkeys([*axes, *_COLUMNS]))
+    wanted = list(dict.fromkeys([*axes, *_COLUMNS, *summary_names()]))
+    columns = [c for c in wanted if c in dataset.schema.names]
+    lacking = [c for c in wanted if c not in columns]  # an older table: filled with nan
     frames = []
     for values in distinct:
         table = dataset.to_table(
@@ -74,8 +79,10 @@ def _read_groups(path: Path, axes: list[str]):
         # the keys are one value per group: categories (1 byte a row), not a string per row
         for i, (k, v) in enumerate(zip(keys, values, strict=True)):
             frame.insert(i, k, _constant(v, len(frame)))
+        for c in lacking:
+            frame[c] = np.nan
         frames.append(frame)
-    return keys, dataset, frames
+    return keys, dataset, frames, lacking
 
 
 def _interval(r) -> str:
@@ -86,7 +93,30 @@ def _interval(r) -> str:
     return f"[{number_text(lo)}, {number_text(hi)}]"
 
 
-def summary_markdown(summary, margins, design, n, keys) -> str:
+def _other_metrics(summary, name) -> list[str]:
+    """A table of the summarised metrics the main table has no column for."""
+    others = [m for m in summary_names() if m not in _MAIN_TABLE]
+    if not others:
+        return []
+    head = " | ".join(metric(m).axis_label for m in others)
+    lines = [
+        "",
+        "Other metrics, median [q25 - q75] over the rollouts that did not fail:",
+        "",
+        f"| controller | {head} |",
+        "|---|" + "---|" * len(others),
+    ]
+    for _, r in summary.iterrows():
+        cells = [
+            f"{number_text(r[f'{m}_median'])} [{number_text(r[f'{m}_q25'])} - "
+            f"{number_text(r[f'{m}_q75'])}]"
+            for m in others
+        ]
+        lines.append(f"| {name(r)} | {' | '.join(cells)} |")
+    return lines
+
+
+def summary_markdown(summary, margins, design, n, keys, lacking=()) -> str:
     axes = [a["name"] for a in design["axes"]]
 
     def name(r) -> str:
@@ -126,6 +156,13 @@ def summary_markdown(summary, margins, design, n, keys) -> str:
             f"{number_text(r.control_energy_median)} | {number_text(r.not_settled_fraction, 3)} | "
             f"{number_text(r.settling_time_theta_median)} |"
         )
+    lines += _other_metrics(summary, name)
+    if lacking:
+        lines += [
+            "",
+            f"This table lacks the columns {', '.join(lacking)} (written by an older ipcjax, "
+            "before those metrics were declared): their statistics are n/a.",
+        ]
     lines += [
         "",
         "n/a: no value exists (every rollout failed, so there is no survivor to take a "
@@ -154,7 +191,7 @@ def write_report(out: str | Path, figures: bool = True) -> str:
     path, meta = rollouts_dataset(out)
     design = meta["design"]
     axes = [a["name"] for a in design["axes"]]
-    keys, dataset, frames = _read_groups(path, axes)
+    keys, dataset, frames, lacking = _read_groups(path, axes)
     summaries, worst_ids, margins = [], [], []
     for g in frames:
         summaries.append(summarize(g))
@@ -170,7 +207,7 @@ def write_report(out: str | Path, figures: bool = True) -> str:
     margins = pd.concat(margins, ignore_index=True)
     margins.to_csv(out / "margins.csv", index=False)
     n = sum(len(g) for g in frames)
-    text = summary_markdown(summary, margins, design, n, keys)
+    text = summary_markdown(summary, margins, design, n, keys, lacking)
     (out / "summary.md").write_text(text)
     if figures:
         whole = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)

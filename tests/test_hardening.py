@@ -271,12 +271,25 @@ def _small_dict(**kw):
 
 @pytest.mark.parametrize(
     "drop,meta,fragment",
-    [(None, False, "not written by ipcjax"), ("rms_theta", True, "column 'rms_theta' is missing")],
+    [(None, False, "not written by ipcjax"), ("failed", True, "column 'failed' is missing")],
 )
 def test_summarize_refuses_foreign_or_incomplete_tables(tmp_path, drop, meta, fragment):
     out = _parquet_without(tmp_path, drop, meta)
     before = set(tmp_path.rglob("*"))
     assert_bad_input(cli_here("summarize", out), fragment, tmp_path, before)
+
+
+def test_an_older_table_without_a_metric_column_still_summarises_and_says_so(tmp_path):
+    """A table written before a metric was declared lacks its column: its statistics are
+    n/a, the summary names the column, and the rest is summarised as usual."""
+    out = _parquet_without(tmp_path, "chattering", True)
+    r = cli_here("summarize", out)
+    assert r.returncode == 0, r.stderr
+    text = (out / "summary.md").read_text()
+    assert "lacks the columns chattering" in text
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary.chattering_median.isna().all()
+    assert summary.rms_theta_median.notna().all()
 
 
 def test_summarize_of_a_damaged_file_names_it(tmp_path):

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 from timeouts import scaled
 
-from ipcjax.sim.metrics import METRIC_NAMES
+from ipcjax.sim.metrics import metric_names
 from ipcjax.sweep.design import design_from_dict
 from ipcjax.sweep.engine import run_sweep
 from ipcjax.sweep.stats import median_ci
@@ -45,7 +45,7 @@ def _synthetic_rollouts(folder, n=N_ROWS):
         "mass_scale": np.repeat([0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0], n // 8),
         "seed": np.tile(np.arange(n // 8), 8),
     }
-    for name in METRIC_NAMES:
+    for name in metric_names():
         cols[name] = rng.lognormal(-4, 0.3, n)
     cols["failed"] = failed
     cols["failure_time"] = np.where(failed, rng.random(n), np.nan)

@@ -27,7 +27,7 @@ def _mass_batch(params, scales):
 
 
 def _assert_same(a, b, index=None):
-    for name, x, y in zip(metrics.METRIC_NAMES, a, b, strict=True):
+    for name, x, y in zip(metrics.metric_names(), a.values(), b.values(), strict=True):
         x = np.asarray(x) if index is None else np.asarray(x)[index]
         np.testing.assert_array_equal(x, np.asarray(y), err_msg=name)
 
@@ -266,9 +266,9 @@ def test_surrogates_are_computed_only_when_asked_and_change_nothing_else():
     asked = jit_rollout(
         dataclasses.replace(config, surrogates=True), params, jax.random.key(0)
     ).metrics
-    for name in metrics.SURROGATE_NAMES:
+    for name in metrics.surrogate_names():
         assert np.isnan(getattr(plain, name)) and np.isfinite(getattr(asked, name)), name
-    for name in metrics.SPEC_METRIC_NAMES:
+    for name in metrics.table_metric_names():
         a, b = np.asarray(getattr(plain, name)), np.asarray(getattr(asked, name))
         np.testing.assert_allclose(a, b, rtol=1e-12, err_msg=name)
 

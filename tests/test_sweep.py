@@ -29,7 +29,7 @@ SMALL = SweepDesign(
     seeds=3,
     T=0.6,
 )
-METRIC_COLS = [m for m in metrics.METRIC_NAMES]
+METRIC_COLS = list(metrics.metric_names())
 
 
 def test_rollout_table_counts_seeds_only_for_elm_controllers():
@@ -434,7 +434,7 @@ def test_float32_sweep_agrees_with_float64_to_the_documented_tolerance(tmp_path)
             "axes": (Axis("mass_scale", values=(1.0, 2.0)), Axis("theta0", values=(0.0, 0.1))),
             "kind": "zip",
             "controllers": ("hnftsm", "elm-hnftsm"),
-            "switchings": ("sat", "sign"),
+            "options": {"switching": ("sat", "sign")},
         },
     ],
 )
@@ -444,3 +444,26 @@ def test_the_rollout_count_from_the_design_equals_its_table(kw):
     design = SweepDesign(seeds=3, **kw)
     assert design.n_rollouts() == len(rollout_table(design))
     assert sum(design.rollouts_per_structure()) == design.n_rollouts()
+
+
+def test_design_seeds_reach_the_same_limit_as_the_command_line():
+    """One seed limit, 2^63 - 1, for --seed and for a design (it was 2^31 in designs): the
+    last seeds run, and the row of seed 2^63 - 1 is the rollout of that key."""
+    import dataclasses
+
+    from ipcjax.sim.params import MAX_SEED
+    from ipcjax.sweep.engine import evaluate
+
+    d = SweepDesign(
+        axes=(Axis("mass_scale", values=(1.5,)),),
+        controllers=("elm-hnftsm",),
+        seeds=2,
+        first_seed=MAX_SEED - 1,
+        T=0.2,
+    )
+    df = evaluate(d)
+    assert df.seed.tolist() == [MAX_SEED - 1, MAX_SEED] and df.seed.dtype == np.int64
+    one = ipcjax.simulate("elm-hnftsm", T=0.2, seed=MAX_SEED, mass_scale=1.5)
+    assert np.isclose(df.rms_theta.iloc[1], float(one.metrics.rms_theta), rtol=1e-12)
+    with pytest.raises(ValueError, match="first_seed"):
+        dataclasses.replace(d, first_seed=MAX_SEED)

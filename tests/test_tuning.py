@@ -284,7 +284,9 @@ def test_tuning_refuses_sign_switching_and_bad_settings():
     import dataclasses
 
     with pytest.raises(ValueError, match="tuning needs sat"):
-        dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, switchings=("sign",)))
+        dataclasses.replace(
+            cfg, train=dataclasses.replace(cfg.train, options={"switching": ("sign",)})
+        )
     with pytest.raises(ValueError, match="steps = 0"):
         dataclasses.replace(cfg, steps=0)
     with pytest.raises(ValueError, match="weights.barrier = -1"):

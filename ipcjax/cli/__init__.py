@@ -1,5 +1,5 @@
-"""Command line: ``ipcjax simulate | sweep | summarize | params | tune | worst-case |
-boundary`` (also ``python -m ipcjax``).
+"""Command line: ``ipcjax simulate | sweep | summarize | params | metrics | tune |
+worst-case | boundary`` (also ``python -m ipcjax``).
 
 Bad input never produces a traceback: a :class:`~ipcjax.errors.BadInput` or a file-system
 error is one line on stderr and exit status 2. Anything else is a bug of ours: one line
@@ -18,7 +18,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> Parser:
-    from ipcjax.cli import params, simulate, sweep, tune, worstcase
+    from ipcjax.cli import metrics, params, simulate, sweep, tune, worstcase
 
     parser = Parser(
         prog="ipcjax",
@@ -29,9 +29,31 @@ def build_parser() -> Parser:
     simulate.add_parser(sub)
     sweep.add_parsers(sub)
     params.add_parser(sub)
+    metrics.add_parser(sub)
     tune.add_parser(sub)
     worstcase.add_parsers(sub)
+    for command in sub.choices.values():  # every command takes a user's plugins
+        command.add_argument(
+            "--plugin",
+            action="append",
+            default=[],
+            metavar="MODULE",
+            help="import MODULE first: it registers its own controllers and metrics "
+            "(repeatable; installed plugins load by themselves, docs/extending.md)",
+        )
     return parser
+
+
+def _plugin_modules(argv) -> list[str]:
+    """The ``--plugin MODULE`` values, read before the parser exists: the parser's choices
+    (controllers, options) must include what the plugins register."""
+    out = []
+    for i, a in enumerate(argv):
+        if a == "--plugin" and i + 1 < len(argv):
+            out.append(argv[i + 1])
+        elif a.startswith("--plugin="):
+            out.append(a.split("=", 1)[1])
+    return out
 
 
 def _internal_error(exc: BaseException) -> int:
@@ -66,6 +88,14 @@ def main(argv=None) -> int:
 
     terminate_like_ctrl_c()  # SIGTERM outside a sweep's chunks: a message and 143, as Ctrl-C
     matplotlib.use("Agg")  # the command line writes figures to files; it never shows one
+    from ipcjax import plugins
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        plugins.load_all(_plugin_modules(argv), beside=os.getcwd())
+    except BadInput as exc:
+        print(f"ipcjax: error: {exc}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:  # a bare `ipcjax`: what can I type?

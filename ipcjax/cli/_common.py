@@ -19,7 +19,7 @@ __all__ = [
     "MAX_SEED",
 ]
 
-MAX_SEED = 2**63 - 1  # jax.random.key takes a signed 64-bit seed
+from ipcjax.sim.params import MAX_SEED  # noqa: E402  (one limit for every entry point)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -25,23 +26,54 @@ SHORTCUTS = {
     "theta0": "theta0",
     "phi": "gains.phi",
 }
-# controller option -> flag
-OPTION_FLAGS = {
-    "composition": "--composition",
-    "elm_law": "--elm-law",
-    "switching": "--switching",
-    "n_hidden": "--n-hidden",
-}
 
 
 def _flag(dest: str) -> str:
     return "--" + dest.replace("_", "-")
 
 
+def _option_dest(option: str) -> str:
+    return f"option__{option}"
+
+
+def add_option_flags(p) -> None:
+    """A flag per static option of the registered controllers (``--composition``,
+    ``--n-hidden``, a plugin's own), read from their declarations, and ``--option
+    NAME=VALUE`` for any of them."""
+    from ipcjax.control.registry import option_names, options_named
+
+    for option in option_names():
+        owners = options_named(option)
+        first = next(iter(owners.values()))
+        choices = None
+        if all(o.choices for o in owners.values()):
+            choices = list(dict.fromkeys(str(c) for o in owners.values() for c in o.choices))
+        help_text = f"{first.doc or 'controller option'} (default {first.default}; " + (
+            f"controllers: {', '.join(owners)})"
+        )
+        try:
+            p.add_argument(
+                _flag(option),
+                dest=_option_dest(option),
+                metavar=None if choices else option.upper(),
+                choices=choices,
+                default=None,
+                help=help_text.replace("%", "%%"),
+            )
+        except argparse.ArgumentError:  # a plugin option named like a flag: --option only
+            continue
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any static option of the controller (ipcjax params lists them)",
+    )
+
+
 def add_parser(sub) -> None:
     from ipcjax import space
     from ipcjax.control.registry import registered
-    from ipcjax.control.smc import COMPOSITIONS, ELM_LAWS, SWITCHINGS
     from ipcjax.model.integrate import INTEGRATORS
     from ipcjax.model.scenarios import SCENARIOS
     from ipcjax.sim.params import CHANNELS
@@ -60,27 +92,7 @@ def add_parser(sub) -> None:
         default="nominal",
         help="preset of SPEC §7 that the other flags modify",
     )
-    p.add_argument(
-        "--composition",
-        choices=COMPOSITIONS,
-        default=None,
-        help="SMC composition (default hierarchical, SPEC §4; paper: eqs. 27-29, 34)",
-    )
-    p.add_argument(
-        "--elm-law",
-        choices=ELM_LAWS,
-        default=None,
-        help="ELM law of the ELM controllers (default lyapunov, SPEC §5)",
-    )
-    p.add_argument(
-        "--switching",
-        choices=SWITCHINGS,
-        default=None,
-        help="SMC switching function (default sat(S/phi))",
-    )
-    p.add_argument(
-        "--n-hidden", type=positive_int, default=None, help="ELM hidden nodes (default 20)"
-    )
+    add_option_flags(p)
     for dest, name in SHORTCUTS.items():
         decl = space.info(name)
         p.add_argument(
@@ -128,23 +140,45 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _spec(args):
-    from ipcjax.control.registry import ControllerSpec, entry
+def given_options(args) -> dict[str, str]:
+    """The options typed on the command line, by name (as text): flags and ``--option``."""
+    from ipcjax.control.registry import option_names
 
-    takes = entry(args.controller).options
+    given = {}
+    for option in option_names():
+        value = getattr(args, _option_dest(option), None)
+        if value is not None:
+            given[option] = (_flag(option), value)
+    for item in getattr(args, "option", []):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise BadInput(f"--option {item!r}: must be NAME=VALUE")
+        name = name.strip()
+        if name in given:
+            raise BadInput(f"option {name}: given twice ({given[name][0]} and --option)")
+        given[name] = ("--option", value.strip())
+    return given
+
+
+def spec_from_args(controller: str, args):
+    """The :class:`ControllerSpec` of ``controller`` with the options typed for it."""
+    from ipcjax.control.registry import ControllerSpec, entry, parse_option
+
+    takes = entry(controller).options
     options = {}
-    for option, flag in OPTION_FLAGS.items():
-        value = getattr(args, option)
-        if value is None:
-            continue
+    for option, (flag, text) in given_options(args).items():
         if option not in takes:
-            flags = ", ".join(OPTION_FLAGS[o] for o in takes) or "none"
+            typed = f"{flag} {text}" if flag != "--option" else f"--option {option}={text}"
             raise BadInput(
-                f"{flag} {value}: controller {args.controller} does not take it "
-                f"(its options: {flags})"
+                f"{typed}: controller {controller} does not take it "
+                f"(its options: {', '.join(takes) or 'none'})"
             )
-        options[option] = value
-    return ControllerSpec(args.controller, **options)
+        options[option] = parse_option(option, text, controller)
+    return ControllerSpec(controller, **options)
+
+
+def _spec(args):
+    return spec_from_args(args.controller, args)
 
 
 def run(args) -> int:
@@ -235,7 +269,7 @@ def run(args) -> int:
     else:
         print(header)
         if not config.surrogates:  # not computed in a plain rollout: no row of n/a
-            out = {k: v for k, v in out.items() if k not in metrics.SURROGATE_NAMES}
+            out = {k: v for k, v in out.items() if k not in metrics.surrogate_names()}
         width = max(map(len, out)) + 2
         for key, value in out.items():
             shown = (

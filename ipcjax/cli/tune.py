@@ -65,7 +65,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import dataclasses
 
-    from ipcjax.gainsfile import read_gains
+    from ipcjax.gainsfile import gain_name, read_gains
     from ipcjax.sweep.interrupt import Interrupted, on_lost_signal
     from ipcjax.tuning.config import default_config, load_config
     from ipcjax.tuning.run import run_tuning
@@ -76,11 +76,7 @@ def run(args) -> int:
         cfg = default_config(args.controller or "elm-hnftsm")
     changes = {}
     if args.free:
-        changes["free"] = tuple(
-            n.strip() if n.strip().startswith("gains.") else f"gains.{n.strip()}"
-            for n in args.free.split(",")
-            if n.strip()
-        )
+        changes["free"] = tuple(gain_name(n) for n in args.free.split(",") if n.strip())
     if args.start:
         changes["start"] = read_gains(args.start, controller=cfg.controller)[1]
     for key in ("steps", "learning_rate", "objective", "cvar_level"):

@@ -40,7 +40,7 @@ def _common(p):
 
 
 def add_parsers(sub) -> None:
-    from ipcjax.worstcase.search import SEVERITIES
+    from ipcjax.worstcase.search import severity_names
 
     w = sub.add_parser(
         "worst-case",
@@ -61,7 +61,7 @@ def add_parsers(sub) -> None:
     w.add_argument("--steps", type=positive_int, default=20, help="Adam steps per start")
     w.add_argument(
         "--severity",
-        choices=SEVERITIES,
+        choices=severity_names(),
         default="max_theta",
         help="what to maximise (max_theta: soft max |theta| + failure barrier)",
     )

@@ -40,6 +40,8 @@ __all__ = [
     "registered",
     "entry",
     "option_names",
+    "options_named",
+    "parse_option",
     "spec_label",
     "make",
     "CONTROLLERS",
@@ -114,17 +116,51 @@ def unregister(name: str) -> None:
     make.cache_clear()
 
 
+def _with_installed() -> dict[str, Entry]:
+    """The registry, after loading the installed plugins (entry points) once."""
+    from ipcjax import plugins
+
+    plugins.load_installed()
+    return _REGISTRY
+
+
 def registered() -> tuple[str, ...]:
-    """Every controller name, in registration order."""
-    return tuple(_REGISTRY)
+    """Every controller name, in registration order (installed plugins included)."""
+    return tuple(_with_installed())
 
 
 def option_names() -> tuple[str, ...]:
     """Every static option any registered controller takes (the option columns of tables)."""
     out: list[str] = []
-    for e in _REGISTRY.values():
+    for e in _with_installed().values():
         out.extend(k for k in e.options if k not in out)
     return tuple(out)
+
+
+def options_named(option: str) -> dict[str, Option]:
+    """Controller name -> its declaration of ``option``, for the controllers that take it."""
+    return {n: e.options[option] for n, e in _with_installed().items() if option in e.options}
+
+
+def parse_option(option: str, text: str, controller: str):
+    """A command-line string as the value of ``controller``'s ``option``, typed like the
+    option's default (an integer, a number, true/false, or text)."""
+    default = entry(controller).options[option].default
+    if isinstance(default, bool):
+        if text.lower() not in ("true", "false"):
+            raise BadInput(f"{option} = {text!r}: must be true or false")
+        return text.lower() == "true"
+    if isinstance(default, int):
+        try:
+            return int(text)
+        except ValueError:
+            raise BadInput(f"{option} = {text!r}: must be an integer") from None
+    if isinstance(default, float):
+        try:
+            return float(text)
+        except ValueError:
+            raise BadInput(f"{option} = {text!r}: must be a number") from None
+    return text
 
 
 def _present(value) -> bool:
@@ -154,8 +190,11 @@ def spec_label(name: str, options: dict) -> str:
 
 
 def entry(name: str) -> Entry:
-    if name not in _REGISTRY:
-        raise BadInput(f"controller = {name!r}: must be one of {', '.join(_REGISTRY)}")
+    if name not in _REGISTRY and name not in _with_installed():
+        raise BadInput(
+            f"controller = {name!r}: must be one of {', '.join(_REGISTRY)} (a controller of "
+            "your own: --plugin MODULE, or plugins = [...] in the file)"
+        )
     return _REGISTRY[name]
 
 
@@ -301,4 +340,4 @@ register(
 )
 
 # The names registered by the library itself, in SPEC §6 order.
-CONTROLLERS = registered()
+CONTROLLERS = tuple(_REGISTRY)  # the built-in ones (SPEC §6 and the LQR baseline)

@@ -9,17 +9,20 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.figures.ticks import is_scale, scale_axis
+from ipcjax.sim.metrics import metric
 
 __all__ = ["local_figure", "oat_figure", "sobol_figure"]
 
-_METRIC_LABEL = {
-    "rms_theta": "angle RMS",
-    "rms_x": "position RMS",
-    "control_energy": "control energy",
-    "chattering_smooth": "chattering (smooth)",
-    "settling_surrogate_theta": "settling (centroid time)",
-    "failed": "failure indicator",
-}
+
+def _label(name: str) -> str:
+    """A metric's short label from its declaration (``failed``: the failure indicator)."""
+    if name == "failed":
+        return "failure indicator"
+    try:
+        m = metric(name)
+    except ValueError:
+        return name
+    return m.label or name
 
 
 def local_figure(df: pd.DataFrame, metric: str, controller: str, top: int = 12):
@@ -39,12 +42,10 @@ def local_figure(df: pd.DataFrame, metric: str, controller: str, top: int = 12):
     )
     ax.set_yticks(range(1, len(order) + 1), order, fontsize=8)
     ax.axvline(0, color="0.5", lw=0.8)
-    ax.set_xlabel(
-        f"elasticity of {_METRIC_LABEL.get(metric, metric)}: % change per 1 % of the parameter"
-    )
+    ax.set_xlabel(f"elasticity of {_label(metric)}: % change per 1 % of the parameter")
     failed = int(df[df.metric == metric].failed.sum() // max(1, df.name.nunique()))
     ax.set_title(
-        f"{controller}: local sensitivity of {_METRIC_LABEL.get(metric, metric)} over "
+        f"{controller}: local sensitivity of {_label(metric)} over "
         f"{n} rollouts ({failed} failed, left out)",
         fontsize=9,
     )
@@ -103,11 +104,11 @@ def oat_figure(curves: pd.DataFrame, name: str, metric: str = "rms_theta"):
         ax.set_xscale("log")
         ax.xaxis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:g}"))
     ax.set_xlabel(space.label(name, tuple(curves.controller.unique())))
-    ax.set_ylabel(f"{_METRIC_LABEL.get(metric, metric)} (median, 5-95 % band)")
+    ax.set_ylabel(f"{_label(metric)} (median, 5-95 % band)")
     per = sorted(curves.rollouts.unique())
     per_text = f"{per[0]}" if len(per) == 1 else f"{per[0]}-{per[-1]}"
     ax.set_title(
-        f"{_METRIC_LABEL.get(metric, metric)} against {name}: {per_text} rollouts per value, "
+        f"{_label(metric)} against {name}: {per_text} rollouts per value, "
         "curves over the survivors\nbars along the top: the values where that controller "
         "failed (darker: more often)",
         fontsize=9,
@@ -125,8 +126,8 @@ def sobol_figure(table: pd.DataFrame, title: str):
     fig, axes = plt.subplots(
         1, len(metrics), figsize=(3.6 * len(metrics) + 0.6, 4.0), sharey=True, squeeze=False
     )
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        t = table[table.metric == metric].reset_index(drop=True)
+    for ax, name in zip(axes[0], metrics, strict=True):
+        t = table[table.metric == name].reset_index(drop=True)
         x = np.arange(len(t))
         for off, key, label in ((-0.18, "S1", "first order"), (0.18, "ST", "total")):
             err = np.array([t[key] - t[f"{key}_low"], t[f"{key}_high"] - t[key]])
@@ -148,9 +149,9 @@ def sobol_figure(table: pd.DataFrame, title: str):
             )
         ax.set_xticks(x, t.input, rotation=35, ha="right", fontsize=8)
         ax.set_ylim(-0.05, 1.1)
-        sub = _METRIC_LABEL.get(metric, metric)
-        note = f"\n{t.policy[0]}" if metric != "failed" and t.failures[0] else ""
-        if float(np.abs(t.S1).max() + np.abs(t.ST).max()) == 0 and metric == "failed":
+        sub = _label(name)
+        note = f"\n{t.policy[0]}" if name != "failed" and t.failures[0] else ""
+        if float(np.abs(t.S1).max() + np.abs(t.ST).max()) == 0 and name == "failed":
             ax.text(
                 0.5,
                 0.5,

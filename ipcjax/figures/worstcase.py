@@ -8,12 +8,11 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.figures.ticks import is_scale, scale_axis
-from ipcjax.worstcase.search import SEVERITIES
 
 __all__ = ["search_figure", "boundary_figure", "critical_figure"]
 
 
-def search_figure(outcomes: dict, controller: str, kind: str):
+def search_figure(outcomes: dict, controller: str, severity_label: str):
     """Best severity found against rollouts spent: gradient ascent (the searched
     surrogate, best over the starts after each step) beside Latin-hypercube Monte Carlo
     (running best, in sample order); first confirmed failures marked."""
@@ -41,7 +40,7 @@ def search_figure(outcomes: dict, controller: str, kind: str):
             ax.axvline(o.first_failure, color=ax.lines[-1].get_color(), ls=":", lw=1.2)
     ax.set_xscale("log")
     ax.set_xlabel("rollouts spent (a gradient evaluation counts as its cost in rollouts)")
-    ax.set_ylabel(f"worst severity so far:\n{SEVERITIES[kind]}")
+    ax.set_ylabel(f"worst severity so far:\n{severity_label}")
     ax.set_title(
         f"{controller}: worst case found against cost; dotted: first confirmed failure", fontsize=9
     )

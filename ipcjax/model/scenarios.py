@@ -17,7 +17,15 @@ from ipcjax._elementary import sincos
 from ipcjax._pytree import nonnegative, param, positive, pytree_dataclass
 from ipcjax.errors import BadInput
 
-__all__ = ["Scenario", "SCENARIOS", "scenario", "disturbance", "shock_force", "initial_state"]
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "scenario",
+    "register_scenario",
+    "disturbance",
+    "shock_force",
+    "initial_state",
+]
 
 
 @pytree_dataclass
@@ -78,6 +86,17 @@ SCENARIOS: dict[str, Scenario] = {
     "shock": Scenario(shock_amplitude=7.0, shock_onset=5.0, shock_duration=1.0),
     "periodic": Scenario(periodic_amplitude=1.0, periodic_frequency=1.0),
 }
+
+
+def register_scenario(name: str, preset: Scenario) -> Scenario:
+    """Add a named preset (a plugin's own; ``docs/extending.md``): ``--scenario NAME`` and
+    ``scenario = "NAME"`` in a design then start from it."""
+    if not isinstance(preset, Scenario):
+        raise BadInput(f"scenario {name!r}: {preset!r} is not a Scenario")
+    if not (isinstance(name, str) and name) or name in SCENARIOS:
+        raise BadInput(f"scenario {name!r}: must be a new, non-empty name")
+    SCENARIOS[name] = preset
+    return preset
 
 
 def scenario(name: str, **overrides) -> Scenario:

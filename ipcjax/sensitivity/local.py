@@ -24,12 +24,20 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
+from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
 from ipcjax.sweep.engine import params_for_rows
 
-__all__ = ["DEFAULT_METRICS", "default_names", "local_sensitivities", "metric_function"]
+__all__ = [
+    "DEFAULT_METRICS",
+    "check_smooth",
+    "default_names",
+    "local_sensitivities",
+    "metric_function",
+]
 
 # The smooth metrics: derivatives exist (chattering and settling time through their
 # surrogates; SPEC §8's step-like metrics have none).
@@ -42,6 +50,16 @@ DEFAULT_METRICS = (
 )
 
 
+def check_smooth(metrics: Sequence[str]) -> None:
+    """Refuse a metric that has no derivative (a step-like one: use its surrogate)."""
+    for name in metrics:
+        if not metric(name).smooth:  # an unknown name: the known ones listed
+            raise BadInput(
+                f"metric {name!r}: not smooth, it has no useful derivative; smooth metrics: "
+                f"{', '.join(smooth_names())}"
+            )
+
+
 def default_names(controller: str) -> tuple[str, ...]:
     """Every gain of the controller and every plant parameter."""
     return tuple(n for n, i in space.names(controller).items() if i.group in ("gains", "plant"))
@@ -50,6 +68,7 @@ def default_names(controller: str) -> tuple[str, ...]:
 def metric_function(config: SimConfig, names: Sequence[str], metrics: Sequence[str]):
     """``f(v, params, key) -> (metrics (s,), failed)``, ``v`` the values of ``names``."""
     names, metrics = tuple(names), tuple(metrics)
+    check_smooth(metrics)
 
     def f(v, params, key):
         p = space.update(params, {n: v[i] for i, n in enumerate(names)})
@@ -104,13 +123,13 @@ def local_sensitivities(
     J, F, failed = np.concatenate(J), np.concatenate(F), np.concatenate(failed)
     rows = []
     base = table.reset_index(drop=True)
-    for mi, metric in enumerate(metrics):
+    for mi, metric_name in enumerate(metrics):
         for ni, name in enumerate(names):
             with np.errstate(divide="ignore", invalid="ignore"):
                 elasticity = J[:, mi, ni] * v0[:, ni] / F[:, mi]
             rows.append(
                 base.assign(
-                    metric=metric,
+                    metric=metric_name,
                     name=name,
                     value=F[:, mi],
                     derivative=J[:, mi, ni],

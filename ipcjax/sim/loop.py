@@ -114,7 +114,7 @@ def init(config: SimConfig, params: SimParams, key: jax.Array) -> Carry:
     return Carry(
         state=jnp.where(jnp.isfinite(x0), x0, 0.0),
         controller=controller.init(params.gains, controller_model(config, params), key),
-        acc=metrics_lib.init(dtype),
+        acc=metrics_lib.init(dtype, config.metrics, config.surrogates),
         failed=failed0,
         failure_time=jnp.zeros((), dtype),
         failure_reason=reason0,
@@ -123,20 +123,18 @@ def init(config: SimConfig, params: SimParams, key: jax.Array) -> Carry:
 
 
 def _fold_state(config: SimConfig, params: SimParams, acc, alive, t, x):
-    bands = params.settling
-    surrogate = params.surrogate if config.surrogates else None
-    return metrics_lib.add_state(
-        acc,
-        alive,
-        t,
-        x[0] - params.scenario.x_ref,
-        x[2],
-        bands.band_x,
-        bands.band_theta,
-        surrogate,
-        params.dt,
-        params.limits.theta_fail,
+    sample = metrics_lib.StateSample(
+        alive=alive,
+        t=t,
+        e_x=x[0] - params.scenario.x_ref,
+        e_theta=x[2],
+        band_x=params.settling.band_x,
+        band_theta=params.settling.band_theta,
+        dt=params.dt,
+        theta_fail=params.limits.theta_fail,
+        surrogate=params.surrogate,
     )
+    return metrics_lib.add_state(acc, config.metrics, sample)
 
 
 def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Trajectory | None]:
@@ -156,8 +154,7 @@ def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Tra
     u = jnp.where(alive, u, 0.0)
     d = disturbance(sc, t, dt)
     d_hat = info.d_hat if controller.estimates_disturbance else jnp.zeros_like(d)
-    eps_u = params.surrogate.eps_u if config.surrogates else None
-    acc = metrics_lib.add_control(acc, alive, u, d_hat - d, eps_u)
+    acc = metrics_lib.add_control(acc, config.metrics, alive, u, d_hat - d, dt, params.surrogate)
 
     candidate = integrate(
         true_plant(params),
@@ -172,9 +169,8 @@ def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Tra
     bad, reason = failure(candidate, params.limits)
     fails_now = alive & bad
     keep = carry.failed | fails_now
-    acc = metrics_lib.add_crossing(
-        acc, fails_now, candidate[0] - params.scenario.x_ref, candidate[2]
-    )  # the sample that failed counts in the maxima
+    crossing = metrics_lib.Crossing(fails_now, candidate[0] - params.scenario.x_ref, candidate[2])
+    acc = metrics_lib.add_crossing(acc, config.metrics, crossing)  # the maxima count it
     new = Carry(
         state=jnp.where(keep, x, candidate),
         controller=jax.tree.map(lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl),
@@ -194,13 +190,13 @@ def finish(config: SimConfig, params: SimParams, carry: Carry) -> metrics_lib.Me
     acc = _fold_state(config, params, carry.acc, ~carry.failed, t_end, carry.state)
     return metrics_lib.finalize(
         acc,
+        config.metrics,
         dt,
         carry.failed,
         carry.failure_time,
         carry.failure_reason,
         make(config.controller).estimates_disturbance,
-        params.surrogate.beta_theta,
-        surrogates=config.surrogates,
+        params.surrogate,
     )
 
 

@@ -23,6 +23,7 @@ from ipcjax.model.failure import Limits
 from ipcjax.model.integrate import INTEGRATORS, Integrator
 from ipcjax.model.plant import DisturbanceChannel, PlantParams
 from ipcjax.model.scenarios import Scenario
+from ipcjax.sim.metrics import Metric, declared
 
 __all__ = [
     "SimConfig",
@@ -35,6 +36,7 @@ __all__ = [
     "CHANNELS",
     "MAX_STEPS",
     "MAX_RECORDED_STEPS",
+    "MAX_SEED",
 ]
 
 DTYPES = ("float64", "float32")
@@ -43,6 +45,8 @@ DTYPES = ("float64", "float32")
 MAX_STEPS = 10**9
 # A recorded trajectory keeps about 80 bytes per sample: 10^7 samples is 0.8 GB.
 MAX_RECORDED_STEPS = 10**7
+# PRNG seeds: jax.random.key takes a signed 64-bit integer (ipcjax runs with 64-bit types).
+MAX_SEED = 2**63 - 1
 CHANNELS = ("force", "cart")
 
 
@@ -65,6 +69,8 @@ class SimConfig:
         surrogates: also accumulate the smooth surrogate metrics (soft maximum, failure
             barrier, smooth chattering, settling centroid) that gradient-based tools
             optimise; off, they are ``nan`` and not computed.
+        metrics: the declared metrics a rollout computes (default: every metric declared
+            when the configuration is made, :func:`ipcjax.sim.metrics.declared`).
     """
 
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
@@ -77,6 +83,7 @@ class SimConfig:
     record: bool = False
     checkpoint: bool = False
     surrogates: bool = False
+    metrics: tuple[Metric, ...] = dataclasses.field(default_factory=declared, repr=False)
 
     def __post_init__(self):
         if not isinstance(self.controller, ControllerSpec):

@@ -3,10 +3,11 @@
 A :class:`SweepDesign` names axes over any traced number of the parameter space
 (:mod:`ipcjax.space`: ``mass_scale``, ``shock_amplitude``, ``gains.eta``, ``plant.L`` ...),
 how to fill them (full grid, uniform random, Latin hypercube, Sobol; all seeded), fixed
-values for other names, the controllers to compare (crossed with the compositions, ELM
-laws and switchings they take) and how many seeds per point. :func:`rollout_table`
-expands it into one row per rollout. Designs come from Python or from a TOML file
-(:func:`load_design`); both are checked here, once, with messages naming the key.
+values for other names, the controllers to compare (crossed with the values of their
+static options: a composition, an ELM law, a plugin's own option) and how many seeds per
+point. :func:`rollout_table` expands it into one row per rollout. Designs come from
+Python or from a TOML file (:func:`load_design`); both are checked here, once, with
+messages naming the key.
 
 Seeds: controllers that draw from a PRNG key (the ELM ones) run seeds ``0 .. seeds-1`` at
 every point; the others are deterministic, so they run once per point (seed 0).
@@ -25,12 +26,13 @@ import numpy as np
 import pandas as pd
 from scipy.stats import qmc
 
-from ipcjax import space
+from ipcjax import plugins, space
 from ipcjax._toml import read_toml
-from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry, registered
+from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry
 from ipcjax.errors import BadInput
-from ipcjax.gainsfile import gains_from_values, read_gains
+from ipcjax.gainsfile import gain_name, gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
+from ipcjax.sim.params import MAX_SEED
 
 __all__ = [
     "Axis",
@@ -43,8 +45,6 @@ __all__ = [
 ]
 
 KINDS = ("grid", "zip", "random", "lhs", "sobol")
-# design field -> controller option it crosses (applies to controllers that take it)
-_OPTION_LISTS = {"compositions": "composition", "elm_laws": "elm_law", "switchings": "switching"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,7 +130,10 @@ class SweepDesign:
         n_points: number of points for the random kinds (Sobol: a power of 2 is balanced).
         seeds: seeds per point for controllers that draw from a key (>= 1).
         scenario: the preset the axes modify (SPEC §7).
-        compositions, elm_laws, switchings: crossed with the controllers that take them.
+        options: static options of the controllers, each crossed with the controllers
+            that take it (``{"composition": ("hierarchical", "paper")}``; any option a
+            registered controller declares, ``ipcjax params`` lists them); an option not
+            given takes its default.
         T, dt: horizon and sample time, s.
         design_seed: seed of the random designs.
         values: fixed values of other names (``{"plant.L": 0.2}``), applied before the axes.
@@ -154,9 +157,7 @@ class SweepDesign:
     n_points: int | None = None
     seeds: int = 16
     scenario: str = "nominal"
-    compositions: tuple[str, ...] = ("hierarchical",)
-    elm_laws: tuple[str, ...] = ("lyapunov",)
-    switchings: tuple[str, ...] = ("sat",)
+    options: dict = dataclasses.field(default_factory=dict)
     T: float = 10.0
     dt: float = 1e-3
     design_seed: int = 0
@@ -168,8 +169,15 @@ class SweepDesign:
     allow_implausible: bool = False
 
     def __post_init__(self):
-        for name in ("axes", "controllers", *_OPTION_LISTS):
+        for name in ("axes", "controllers"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        if not isinstance(self.options, dict):
+            raise BadInput(f"options = {self.options!r}: must be a table of option = [values]")
+        object.__setattr__(
+            self,
+            "options",
+            {k: tuple(v) if isinstance(v, list | tuple) else (v,) for k, v in self.options.items()},
+        )
         object.__setattr__(self, "values", {k: float(v) for k, v in dict(self.values).items()})
         gains = {}
         for c, vals in dict(self.gains).items():
@@ -177,7 +185,7 @@ class SweepDesign:
                 raise BadInput(f"gains for {c}: {c} is not among the controllers")
             gains_from_values(c, vals, f"gains of {c}: ")
             gains[c] = {
-                k if k.startswith("gains.") else f"gains.{k}": float(v) for k, v in vals.items()
+                gain_name(k): float(v) for k, v in vals.items()
             }
         object.__setattr__(self, "gains", gains)
         if not self.axes:
@@ -204,14 +212,20 @@ class SweepDesign:
             raise BadInput("controllers = []: must name at least one controller")
         for c in self.controllers:
             entry(c)  # raises for an unknown name
-        for field, option in _OPTION_LISTS.items():
-            vals = getattr(self, field)
+        for option, vals in self.options.items():
+            owners = [c for c in self.controllers if option in entry(c).options]
+            if not owners:
+                raise BadInput(
+                    f"options.{option}: none of the controllers ({', '.join(self.controllers)}) "
+                    "takes it; ipcjax params lists each controller's options"
+                )
             if not vals:
-                raise BadInput(f"{field} = []: must not be empty")
-            owners = [entry(c).options[option] for c in registered() if option in entry(c).options]
-            for v in vals:
-                if owners:
-                    owners[0].validate(option, v)
+                raise BadInput(f"options.{option} = []: must not be empty")
+            if len(set(vals)) != len(vals):
+                raise BadInput(f"options.{option} = {list(vals)}: each value may appear once")
+            for c in owners:
+                for v in vals:
+                    entry(c).options[option].validate(f"options.{option} ({c})", v)
         if self.kind not in KINDS:
             raise BadInput(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
         if self.kind == "zip":
@@ -236,10 +250,15 @@ class SweepDesign:
                 a.grid()  # raises if a range has no num
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
             raise BadInput(f"seeds = {self.seeds!r}: must be an integer >= 1")
-        if not (isinstance(self.first_seed, int) and 0 <= self.first_seed < 2**31 - self.seeds):
+        last = MAX_SEED - (self.seeds - 1)  # the seeds run are first_seed ... + seeds - 1
+        if not (
+            isinstance(self.first_seed, int)
+            and not isinstance(self.first_seed, bool)
+            and 0 <= self.first_seed <= last
+        ):
             raise BadInput(
-                f"first_seed = {self.first_seed!r}: must be an integer in 0 ... "
-                f"{2**31 - 1 - self.seeds} (seeds first_seed ... first_seed + seeds - 1 < 2^31)"
+                f"first_seed = {self.first_seed!r}: must be an integer in 0 ... {last} (the "
+                "seeds first_seed ... first_seed + seeds - 1 must be <= 2^63 - 1)"
             )
         if self.scenario not in SCENARIOS:
             raise BadInput(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
@@ -298,8 +317,8 @@ class SweepDesign:
         for name in self.controllers:
             takes = entry(name).options
             crossed = [
-                [(option, v) for v in getattr(self, field)]
-                for field, option in _OPTION_LISTS.items()
+                [(option, v) for v in vals]
+                for option, vals in self.options.items()
                 if option in takes
             ]
             for combo in itertools.product(*crossed):
@@ -334,7 +353,8 @@ def rollout_table(design: SweepDesign) -> pd.DataFrame:
     frames = []
     for spec in structures:
         first = design.first_seed
-        seeds = np.arange(first, first + (design.seeds if spec.uses_key else 1))
+        # int64 throughout: first + seeds may pass 2^63 - 1 (numpy's arange would go float)
+        seeds = np.int64(first) + np.arange(design.seeds if spec.uses_key else 1, dtype=np.int64)
         block = pts.merge(pd.DataFrame({"seed": seeds}), how="cross")
         taken = spec.option_dict()
         for i, key in enumerate(options):
@@ -361,7 +381,8 @@ def sobol_warning(design: SweepDesign) -> str | None:
 _TOP_KEYS = {
     "design",
     "controllers",
-    *_OPTION_LISTS,
+    "options",
+    "plugins",
     "n_points",
     "seeds",
     "scenario",
@@ -414,8 +435,11 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
     unknown = set(raw) - _TOP_KEYS
     if unknown:
         raise BadInput(
-            f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))}"
+            f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))} "
+            "(a controller's options go in an [options] table: NAME = [values])"
         )
+    if "plugins" in raw:  # first: the controllers and options below may be theirs
+        plugins.load_all(raw["plugins"], beside=base)
     axes_raw = raw.get("axes")
     if not isinstance(axes_raw, dict) or not axes_raw:
         raise BadInput("axes: the config needs at least one [axes.NAME] table")
@@ -443,14 +467,15 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
         decl = space.info(name)
         if not decl.range.contains(value):
             raise BadInput(f"set {name} = {value:g}: must be {decl.allowed}")
-    kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set", "gains")}
+    kw = {k: v for k, v in raw.items() if k not in ("axes", "design", "set", "gains", "plugins")}
     if "gains" in raw:
         kw["gains"] = _gains_files(raw["gains"], base)
-    for key in ("controllers", *_OPTION_LISTS):
-        if key in kw:
-            if not isinstance(kw[key], list):
-                raise BadInput(f"{key} = {kw[key]!r}: must be a list")
-            kw[key] = tuple(kw[key])
+    if "controllers" in kw:
+        if not isinstance(kw["controllers"], list):
+            raise BadInput(f"controllers = {kw['controllers']!r}: must be a list")
+        kw["controllers"] = tuple(kw["controllers"])
+    if "options" in kw and not isinstance(kw["options"], dict):
+        raise BadInput(f"options = {kw['options']!r}: must be a table, [options] NAME = [values]")
     for key in ("T", "dt"):
         if key in kw:
             if isinstance(kw[key], bool) or not isinstance(kw[key], int | float):

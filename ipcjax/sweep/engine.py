@@ -33,8 +33,8 @@ from ipcjax.control.registry import ControllerSpec, make
 from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
+from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lanes
-from ipcjax.sim.metrics import METRIC_NAMES, SPEC_METRIC_NAMES
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
 from ipcjax.sweep.interrupt import (
@@ -129,11 +129,12 @@ def _chunk_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> 
 def _metrics_frame(m, n, surrogates: bool) -> pd.DataFrame:
     """The metrics of the first ``n`` rows: SPEC §8's, and the surrogates if computed."""
     cols = {}
-    for name, value in zip(METRIC_NAMES, m, strict=True):
-        if name not in SPEC_METRIC_NAMES and not surrogates:
+    for name, value in m.items():
+        metric = metrics_lib.metric(name)
+        if metric.surrogate and not surrogates:
             continue
         v = np.asarray(value)[:n]
-        cols[name] = np.asarray(FAILURE_REASONS)[v] if name == "failure_reason" else v
+        cols[name] = np.asarray(FAILURE_REASONS)[v] if metric.kind == "reason" else v
     return pd.DataFrame(cols)
 
 

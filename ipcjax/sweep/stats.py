@@ -21,6 +21,7 @@ import pandas as pd
 from scipy import stats
 
 from ipcjax.control.registry import option_names
+from ipcjax.sim.metrics import summary_names
 
 __all__ = [
     "wilson_interval",
@@ -30,11 +31,8 @@ __all__ = [
     "summarize",
     "worst_rollouts",
     "robustness_margin",
-    "SUMMARY_METRICS",
     "structure_keys",
 ]
-
-SUMMARY_METRICS = ("rms_x", "rms_theta", "control_energy", "chattering")
 
 
 def structure_keys(df: pd.DataFrame) -> list[str]:
@@ -110,8 +108,8 @@ def _group_summary(g: pd.DataFrame) -> dict:
     lo, hi = wilson_interval(k, n)
     ok = ~failed  # column by column below: no copy of the whole group
 
-    def survivors(name):
-        return g[name].to_numpy(float)[ok]
+    def survivors(name):  # a column an older table lacks: no values
+        return g[name].to_numpy(float)[ok] if name in g else np.zeros(0)
 
     row = {
         "n_rollouts": n,
@@ -120,7 +118,7 @@ def _group_summary(g: pd.DataFrame) -> dict:
         "failure_rate_lo": lo,
         "failure_rate_hi": hi,
     }
-    for name in SUMMARY_METRICS:
+    for name in summary_names():  # the metrics declared summary=True
         v = survivors(name)
         q = np.percentile(v, [5, 25, 50, 75, 95]) if v.size else [np.nan] * 5
         row.update(

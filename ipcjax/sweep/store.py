@@ -20,7 +20,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ipcjax.errors import BadInput
-from ipcjax.sim.metrics import SPEC_METRIC_NAMES
 
 __all__ = [
     "ROLLOUTS_FILE",
@@ -51,7 +50,9 @@ def write_parquet(df: pd.DataFrame, path: Path, metadata: dict) -> pd.DataFrame:
     return table.to_pandas()
 
 
-REQUIRED_COLUMNS = ("rollout", "controller", "seed", *SPEC_METRIC_NAMES)
+# What every ipcjax table has had; a metric column a table lacks (an older ipcjax, or a
+# metric declared since) is n/a in its summaries, and the summary says so.
+REQUIRED_COLUMNS = ("rollout", "controller", "seed", "failed", "failure_time")
 
 
 def rollouts_dataset(out: str | Path) -> tuple[Path, dict]:

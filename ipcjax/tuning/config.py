@@ -20,10 +20,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from ipcjax import plugins
 from ipcjax._toml import read_toml
 from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
-from ipcjax.gainsfile import read_gains
+from ipcjax.gainsfile import gain_name, read_gains
 from ipcjax.model.scenarios import SCENARIOS
 from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict
 from ipcjax.tuning.objective import OBJECTIVES, Weights
@@ -71,7 +72,7 @@ class TuneConfig:
 
     def __post_init__(self):
         e = entry(self.controller)
-        if "switching" in e.options and self.train.switchings != ("sat",):
+        if "switching" in e.options and self.train.options.get("switching", ("sat",)) != ("sat",):
             raise BadInput("switching: tuning needs sat(S/phi); sign(S) has no useful gradient")
         if self.objective not in OBJECTIVES:
             raise BadInput(
@@ -174,6 +175,7 @@ _KEYS = {
     "search_seed",
     "train",
     "heldout",
+    "plugins",
 }
 
 
@@ -192,6 +194,8 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
             f"config {str(path)!r}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
             f"{', '.join(sorted(_KEYS))}"
         )
+    if "plugins" in raw:  # first: the controller may be theirs
+        plugins.load_all(raw["plugins"], beside=path.parent)
     name = controller or raw.get("controller")
     if not isinstance(name, str):
         raise BadInput(f'config {str(path)!r}: name the controller (controller = "...")')
@@ -209,7 +213,7 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
     if "free" in raw:
         if not isinstance(raw["free"], list):
             raise BadInput(f"free = {raw['free']!r}: must be a list of gain names")
-        kw["free"] = tuple(f if f.startswith("gains.") else f"gains.{f}" for f in raw["free"])
+        kw["free"] = tuple(gain_name(f) for f in raw["free"])
     if "bounds" in raw:
         kw["bounds"] = _bounds(raw["bounds"])
     if "start" in raw:
@@ -258,5 +262,5 @@ def _bounds(raw) -> dict:
             continue
         if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
             raise BadInput(f"bounds {k} = {v!r}: must be [low, high]")
-        out[k if k.startswith("gains.") else f"gains.{k}"] = (float(v[0]), float(v[1]))
+        out[gain_name(k)] = (float(v[0]), float(v[1]))
     return out

@@ -5,7 +5,11 @@ Per rollout (metrics of SPEC §8 and their smooth surrogates, horizon ``T``)::
 
     c = w_theta rms_theta^2 + w_x rms_x^2 + w_energy control_energy / T
         + w_chattering chattering_smooth / T + w_barrier failure_barrier / T
-        + w_failure failed
+        + w_failure failed + sum_m w_m m
+
+where the last sum runs over any other smooth declared metric the user weighs
+(``Weights(metrics={"name": w})``, ``[weights.metrics]`` in a tuning file; the weight's
+unit is one over the metric's).
 
 ``failure_barrier`` grows smoothly once ``|theta|`` passes half the failure angle, so the
 gradient points away from failure before the pendulum is lost; a rollout that does fail
@@ -28,7 +32,7 @@ import numpy as np
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
-from ipcjax.sim.metrics import Metrics
+from ipcjax.sim.metrics import Metrics, metric, smooth_names
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.engine import params_for_rows
@@ -49,13 +53,32 @@ class Weights:
     chattering: float = 1e-5  # s/N, on chattering_smooth / T
     barrier: float = 1.0  # on failure_barrier / T (the fraction of time near failure)
     failure: float = 1.0  # per failed rollout
+    # any other smooth declared metric: name -> weight (1 / the metric's unit)
+    metrics: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            number = isinstance(v, int | float) and not isinstance(v, bool)
-            if not (number and 0 <= v < math.inf):
-                raise BadInput(f"weights.{f.name} = {v!r}: must be a finite number >= 0")
+            if f.name != "metrics":
+                _check_weight(f"weights.{f.name}", getattr(self, f.name))
+        extra = self.metrics
+        if not isinstance(extra, dict | tuple | list):
+            raise BadInput(f"weights.metrics = {extra!r}: must be a table of metric = weight")
+        pairs = tuple(sorted(dict(extra).items()))
+        for name, v in pairs:
+            m = metric(name)  # an unknown name: the known ones listed
+            if not m.smooth:
+                raise BadInput(
+                    f"weights.metrics.{name}: not a smooth metric, a gradient cannot use it; "
+                    f"smooth: {', '.join(smooth_names())}"
+                )
+            _check_weight(f"weights.metrics.{name}", v)
+        object.__setattr__(self, "metrics", pairs)
+
+
+def _check_weight(label, v):
+    number = isinstance(v, int | float) and not isinstance(v, bool)
+    if not (number and 0 <= v < math.inf):
+        raise BadInput(f"{label} = {v!r}: must be a finite number >= 0")
 
 
 class TrainingSet(NamedTuple):
@@ -89,7 +112,7 @@ def training_set(design: SweepDesign, controller: str | ControllerSpec) -> Train
 
 def rollout_cost(m: Metrics, T: float, w: Weights) -> jax.Array:
     """The cost of each rollout (see the module docstring)."""
-    return (
+    cost = (
         w.theta * m.rms_theta**2
         + w.x * m.rms_x**2
         + w.energy * m.control_energy / T
@@ -97,6 +120,9 @@ def rollout_cost(m: Metrics, T: float, w: Weights) -> jax.Array:
         + w.barrier * m.failure_barrier / T
         + w.failure * m.failed.astype(m.rms_x.dtype)
     )
+    for name, weight in w.metrics:
+        cost = cost + weight * m[name]
+    return cost
 
 
 def population(costs: jax.Array, kind: str = "mean", level: float = 0.9) -> jax.Array:

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from ipcjax import space
+from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
@@ -158,7 +158,10 @@ def load_box(path: str | Path) -> Box:
     """Read and check a box file."""
     path = Path(path)
     where = f"box {str(path)!r}"
-    return box_from_dict(read_toml(path, where), where)
+    raw = read_toml(path, where)
+    if "plugins" in raw:  # a box names parameters, a plugin's gains among them
+        plugins.load_all(raw.pop("plugins"), beside=path.parent)
+    return box_from_dict(raw, where)
 
 
 # The paper's uncertainty set, widened as users ask: masses x0.25-x4 (the paper: up to

@@ -11,12 +11,13 @@ import numpy as np
 import pandas as pd
 
 from ipcjax.figures import save_figure
+from ipcjax.figures.worstcase import boundary_figure, search_figure
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.engine import evaluate_points
 from ipcjax.worstcase.boundary import boundary_curve, critical_values, summarize_critical
 from ipcjax.worstcase.box import Box
-from ipcjax.worstcase.search import gradient_search, monte_carlo
+from ipcjax.worstcase.search import gradient_search, lookup, monte_carlo
 
 __all__ = ["compare_searches", "write_worst_case", "run_boundary", "DEFAULT_RANGES"]
 
@@ -119,8 +120,6 @@ def write_worst_case(controller, box, comparison, outcomes, kind, out: str | Pat
     ``summary.json`` and ``search_seed<N>.png``."""
     import matplotlib.pyplot as plt
 
-    from ipcjax.figures.worstcase import search_figure
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     frames = [
@@ -131,7 +130,7 @@ def write_worst_case(controller, box, comparison, outcomes, kind, out: str | Pat
     comparison.to_csv(out / "comparison.csv", index=False)
     for s in sorted({s for _, s in outcomes}):
         pair = {o.method: o for (_, ss), o in outcomes.items() if ss == s}
-        fig = search_figure(pair, controller, kind)
+        fig = search_figure(pair, controller, lookup(kind).label)
         save_figure(fig, out / f"search_seed{s}.png")
         plt.close(fig)
     g = next(o for (m, _), o in outcomes.items() if m == "gradient")
@@ -168,8 +167,6 @@ def run_boundary(
     """One parameter: the critical value per seed and its summary; two: the boundary
     curve along rays and a grid sweep to lay it on. Writes CSV and figures to ``out``."""
     import matplotlib.pyplot as plt
-
-    from ipcjax.figures.worstcase import boundary_figure
 
     if y is None:
         df = critical_values(

@@ -9,7 +9,8 @@ gradient of each start is clipped to norm 1). Severities:
   failure barrier (mean squared hinge past half the failure angle), which keeps rising as
   the pendulum nears the failure angle;
 - ``"rms"``: the angle RMS; ``"settling"``: the settling surrogate (centroid time of
-  ``theta^2``); ``"energy"``: the control energy.
+  ``theta^2``); ``"energy"``: the control energy; and any smooth declared metric whose
+  lower values are better, by its own name (``"rms_x"``, a registered metric).
 
 Every point reported is confirmed by an ordinary rollout (the sweep engine's numbers):
 its failure flag and metrics come from the simulator, not from the surrogate.
@@ -25,6 +26,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,6 +40,7 @@ from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
+from ipcjax.sim.metrics import declared, metric
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign
 from ipcjax.sweep.engine import base_params, evaluate_points
@@ -44,6 +48,9 @@ from ipcjax.worstcase.box import Box
 
 __all__ = [
     "SEVERITIES",
+    "Severity",
+    "severity_names",
+    "lookup",
     "severity",
     "confirmed_severity",
     "SearchOutcome",
@@ -53,42 +60,80 @@ __all__ = [
     "distinct",
 ]
 
-SEVERITIES = {  # name -> what it measures, with its unit (figure labels)
-    "max_theta": "soft max |theta| + failure barrier, rad (fails near 1)",
-    "rms": "angle RMS, rad",
-    "settling": "settling surrogate of theta, s",
-    "energy": "control energy, N^2 s",
+
+class Severity(NamedTuple):
+    """What a worst-case search maximises: a smooth value for the gradient and the same
+    quantity confirmed from an ordinary rollout's own metrics (higher is worse)."""
+
+    label: str  # what it measures, with its unit (figure labels)
+    smooth: Callable[[Any, float], Any]  # (Metrics or table, T) -> severity
+    confirmed: Callable[[pd.DataFrame, float], np.ndarray]  # (table, T) -> severity
+    metric: str  # the declared metric it is confirmed by
+
+
+def _column(name):
+    return lambda df, T: df[name].to_numpy(float)
+
+
+SEVERITIES = {
+    "max_theta": Severity(
+        "soft max |theta| + failure barrier, rad (fails near 1)",
+        lambda m, T: m.soft_max_abs_theta + m.failure_barrier / T,
+        _column("max_abs_theta"),
+        "max_abs_theta",
+    ),
+    "rms": Severity(
+        "angle RMS, rad", lambda m, T: m.rms_theta, _column("rms_theta"), "rms_theta"
+    ),
+    "settling": Severity(
+        "settling surrogate of theta, s",
+        lambda m, T: m.settling_surrogate_theta,
+        # an unsettled rollout counts as settling at T
+        lambda df, T: np.nan_to_num(df.settling_time_theta.to_numpy(float), nan=T),
+        "settling_time_theta",
+    ),
+    "energy": Severity(
+        "control energy, N^2 s",
+        lambda m, T: m.control_energy,
+        _column("control_energy"),
+        "control_energy",
+    ),
 }
 DISTINCT = 0.05  # points closer than this in every unit-cube coordinate are one point
+
+
+def severity_names() -> tuple[str, ...]:
+    """The named severities, then every smooth declared metric a table holds whose lower
+    values are better and no named severity covers (``rms_x``, a registered metric ...),
+    by its own name."""
+    covered = {s.metric for s in SEVERITIES.values()}
+    extra = (
+        m.name
+        for m in declared()
+        if m.smooth and not m.surrogate and m.lower_is_better and m.name not in covered
+    )
+    return (*SEVERITIES, *extra)
+
+
+def lookup(kind: str) -> Severity:
+    """The severity called ``kind`` (:func:`severity_names`)."""
+    if kind in SEVERITIES:
+        return SEVERITIES[kind]
+    if kind in severity_names():
+        m = metric(kind)
+        return Severity(m.axis_label, lambda ms, T: ms[kind], _column(kind), kind)
+    raise BadInput(f"severity = {kind!r}: must be one of {', '.join(severity_names())}")
 
 
 def severity(m, kind: str, T: float) -> jax.Array:
     """The smooth severity of rollout metrics ``m`` (higher is worse); ``m`` may be a
     :class:`~ipcjax.sim.metrics.Metrics` or a table with the same columns."""
-    if kind == "max_theta":
-        return m.soft_max_abs_theta + m.failure_barrier / T
-    if kind == "rms":
-        return m.rms_theta
-    if kind == "settling":
-        return m.settling_surrogate_theta
-    if kind == "energy":
-        return m.control_energy
-    raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    return lookup(kind).smooth(m, T)
 
 
 def confirmed_severity(df: pd.DataFrame, kind: str, T: float) -> np.ndarray:
-    """The same quantity from an ordinary rollout's own metrics: ``max_abs_theta``,
-    ``rms_theta``, ``settling_time_theta`` (an unsettled rollout counts as ``T``),
-    ``control_energy``."""
-    if kind == "max_theta":
-        return df.max_abs_theta.to_numpy(float)
-    if kind == "rms":
-        return df.rms_theta.to_numpy(float)
-    if kind == "settling":
-        return np.nan_to_num(df.settling_time_theta.to_numpy(float), nan=T)
-    if kind == "energy":
-        return df.control_energy.to_numpy(float)
-    raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    """The same quantity from an ordinary rollout's own metrics."""
+    return lookup(kind).confirmed(df, T)
 
 
 def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
@@ -203,8 +248,7 @@ def gradient_search(
         keep: how many of the best confirmed points to report.
         sharpness: ``surrogate.beta_theta`` of the soft maximum, unless ``base`` sets it.
     """
-    if kind not in SEVERITIES:
-        raise BadInput(f"severity = {kind!r}: must be one of {', '.join(SEVERITIES)}")
+    lookup(kind)  # an unknown severity: the known ones listed
     spec = ControllerSpec(controller)
     box.check(spec)
     design = _design(base, controller, sharpness)
