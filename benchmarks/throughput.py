@@ -86,7 +86,6 @@ def check_baselines() -> float:
     B = 16
     scales = np.geomspace(0.5, 3.0, B)
     base = SweepDesign(
-        axes=(Axis("theta0", values=(-0.05,)),),
         T=0.6,
         values={"shock_onset": 0.2, "shock_duration": 0.2},
     )

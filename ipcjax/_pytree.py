@@ -110,6 +110,7 @@ class ParamSpec:
     doc: str
     range: Range
     plausible: Range
+    log_scale: bool = False  # a ratio (x nominal): log axes, geometric grids and midpoints
 
 
 def plausible_default(range: Range) -> Range:
@@ -131,18 +132,21 @@ def param(
     doc: str,
     range: Range | None = None,
     plausible: tuple[float, float] | None = None,
+    log_scale: bool = False,
 ):
     """A dataclass field declaring a traced parameter (``unit`` may be ``""``).
 
     ``plausible``: the closed interval ``(low, high)`` where a study of this number makes
     sense (default: ``range`` cut to magnitudes <= :data:`PLAUSIBLE_MAGNITUDE`).
+    ``log_scale``: the number is a ratio, naturally seen on a log scale (figures, default
+    boundary grids); declared here, never guessed from the name.
     """
     range = range or finite()
     if plausible is None:
         sensible = plausible_default(range)
     else:
         sensible = Range(low=plausible[0], high=plausible[1], low_open=False, high_open=False)
-    spec = ParamSpec(unit=unit, doc=doc, range=range, plausible=sensible)
+    spec = ParamSpec(unit=unit, doc=doc, range=range, plausible=sensible, log_scale=log_scale)
     return dataclasses.field(default=default, metadata={"param": spec})
 
 

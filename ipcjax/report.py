@@ -28,6 +28,7 @@ __all__ = ["write_report", "summary_markdown"]
 # declared summary=True); the summary table's own columns (the rest go below it).
 _COLUMNS = ("rollout", "seed", "failed", "failure_time", "settling_time_theta")
 _MAIN_TABLE = ("rms_theta", "rms_x", "control_energy")
+_NO_MARGINS = pd.DataFrame(columns=["controller", "axis", "threshold", "margin", "tested_max"])
 
 
 def number_text(v, digits: int = 4) -> str:
@@ -132,7 +133,7 @@ def summary_markdown(summary, margins, design, n, keys, lacking=()) -> str:
     lines = [
         f"# Sweep summary: {n} rollouts",
         "",
-        f"Scenario '{design['scenario']}', axes {', '.join(axes)}, design "
+        f"Scenario '{design['scenario']}', axes {', '.join(axes) or 'none (one point)'}, design "
         f"'{design['kind']}', T = {design['T']:g} s, dt = {design['dt']:g} s, "
         f"{seeds}. Quantiles over the rollouts that did not fail; failure "
         "rate with a 95 % Wilson interval; 95 % interval of the median from order "
@@ -181,6 +182,8 @@ def summary_markdown(summary, margins, design, n, keys, lacking=()) -> str:
     for _, r in margins.iterrows():
         margin, tested = number_text(r.margin), number_text(r.tested_max)
         lines.append(f"| {name(r)} | {r.axis} | {margin} | {tested} |")
+    if not len(margins):
+        lines[-2:] = ["The design has no axis: there is no margin to walk."]
     return "\n".join(lines) + "\n"
 
 
@@ -204,7 +207,8 @@ def write_report(out: str | Path, figures: bool = True) -> str:
     order = {r: i for i, r in enumerate(ids)}
     worst = worst.iloc[np.argsort([order[r] for r in worst.rollout])].reset_index(drop=True)
     worst.to_csv(out / "worst.csv", index=False)
-    margins = pd.concat(margins, ignore_index=True)
+    # a design without axes has no margin to walk
+    margins = pd.concat(margins, ignore_index=True) if margins else _NO_MARGINS
     margins.to_csv(out / "margins.csv", index=False)
     n = sum(len(g) for g in frames)
     text = summary_markdown(summary, margins, design, n, keys, lacking)

@@ -63,6 +63,7 @@ class ParamInfo:
     path: tuple[str, ...]  # attributes from SimParams to the leaf; () for a derived name
     sets: tuple[str, ...] = ()  # a derived name: the names it sets
     plausible: Range | None = None  # where a study makes sense (None: all of ``range``)
+    log_scale: bool = False  # a ratio: log axes and geometric grids (declared, not guessed)
 
     @property
     def allowed(self) -> str:
@@ -106,6 +107,7 @@ def _group(cls, group: str, path: tuple[str, ...]) -> dict[str, ParamInfo]:
             group,
             path + (field,),
             plausible=spec.plausible,
+            log_scale=spec.log_scale,
         )
     return out
 
@@ -121,6 +123,7 @@ _DERIVED = {
         (),
         sets=("cart_mass_scale", "pole_mass_scale"),
         plausible=Range(1e-2, 1e2, low_open=False, high_open=False),
+        log_scale=True,
     )
 }
 

@@ -94,7 +94,8 @@ class Uncertain:
         try:
             decl = space.info(self.name)
         except ValueError as exc:
-            raise BadInput(f"{self.ROLE} {self.name!r}: {str(exc).split(': ', 1)[-1]}".strip()) from None
+            why = str(exc).split(": ", 1)[-1]
+            raise BadInput(f"{self.ROLE} {self.name!r}: {why}".strip()) from None
         if not isinstance(self.log, bool):
             raise BadInput(f"{where}: log = {self.log!r}: must be true or false")
         if self.dist is not None:

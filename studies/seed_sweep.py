@@ -10,13 +10,12 @@ import sys
 
 from _study import run_variants
 
-from ipcjax.sweep.design import Axis, SweepDesign
+from ipcjax.sweep.design import SweepDesign
 
 
 def design(scenario: str, full: bool, args) -> SweepDesign:
-    # theta0 is the one axis: the paper's -0.05 rad; the sweep is over seeds.
+    # no axis: the scenario as the paper sets it (theta0 = -0.05 rad); the sweep is over seeds
     return SweepDesign(
-        axes=(Axis("theta0", values=(-0.05,)),),
         controllers=("elm-hntsm", "elm-hnftsm"),
         seeds=10_000 if full else 1000,
         scenario=scenario,

@@ -36,7 +36,7 @@ from ipcjax.control import CONTROLLERS  # noqa: E402
 from ipcjax.figures import save_figure  # noqa: E402
 from ipcjax.figures.worstcase import critical_figure  # noqa: E402
 from ipcjax.sensitivity import Input  # noqa: E402
-from ipcjax.sweep.design import Axis, SweepDesign  # noqa: E402
+from ipcjax.sweep.design import SweepDesign  # noqa: E402
 from ipcjax.worstcase import PAPER_BOX, Box  # noqa: E402
 from ipcjax.worstcase.boundary import critical_values, summarize_critical  # noqa: E402
 from ipcjax.worstcase.run import compare_searches, run_boundary, write_worst_case  # noqa: E402
@@ -46,8 +46,7 @@ WIDE_BOX = Box((*PAPER_BOX.dims, Input("length_scale", 0.5, 2.2, log=True)))
 
 
 def _base(scenario="nominal", seeds=8):
-    return SweepDesign(
-        axes=(Axis("theta0", values=(-0.05,)),), scenario=scenario, T=10.0, seeds=seeds
+    return SweepDesign( scenario=scenario, T=10.0, seeds=seeds
     )
 
 

@@ -23,7 +23,7 @@ from ipcjax.sim import metrics
 from ipcjax.sweep import Axis, SweepDesign
 
 A, B = 7.0, 0.1
-ISHIGAMI_INPUTS = [Input(f"x{i}", -np.pi, np.pi) for i in (1, 2, 3)]
+ISHIGAMI_INPUTS = [Input(n, -np.pi, np.pi) for n in ("theta0", "x0", "x_ref")]  # any names
 # Known indices of the Ishigami function with a = 7, b = 0.1 (Saltelli et al. 2008).
 _V = A**2 / 8 + B * np.pi**4 / 5 + B**2 * np.pi**8 / 18 + 0.5
 _V1 = 0.5 * (1 + B * np.pi**4 / 5) ** 2
@@ -39,7 +39,7 @@ def ishigami(z):
 
 def ishigami_model(points: pd.DataFrame) -> pd.DataFrame:
     """A model as the simulator's is one: points in, a frame of outputs out."""
-    z = jnp.asarray(points[["x1", "x2", "x3"]].to_numpy())
+    z = jnp.asarray(points[[i.name for i in ISHIGAMI_INPUTS]].to_numpy())
     y = np.asarray(jax.vmap(ishigami)(z))[:, 0]
     return pd.DataFrame({"y": y, "failed": y > 14.0})  # the top ~3 % "fail"
 

@@ -467,3 +467,20 @@ def test_design_seeds_reach_the_same_limit_as_the_command_line():
     assert np.isclose(df.rms_theta.iloc[1], float(one.metrics.rms_theta), rtol=1e-12)
     with pytest.raises(ValueError, match="first_seed"):
         dataclasses.replace(d, first_seed=MAX_SEED)
+
+
+def test_a_design_without_axes_is_one_point_and_seed_only_points_run():
+    """No dummy axis: a design without axes runs the scenario with its fixed values once
+    per seed; points that carry only a seed column run too (they raised KeyError 'theta0')."""
+    from ipcjax.sweep.engine import evaluate, evaluate_points
+
+    d = SweepDesign(controllers=("elm-hnftsm",), seeds=3, T=0.2, scenario="shock")
+    df = evaluate(d)
+    assert df.seed.tolist() == [0, 1, 2]
+    one = ipcjax.simulate("elm-hnftsm", "shock", T=0.2, seed=2)
+    assert np.isclose(df.rms_theta.iloc[2], float(one.metrics.rms_theta), rtol=1e-12)
+    pts = evaluate_points(d, "elm-hnftsm", pd.DataFrame({"seed": [2]}))
+    assert np.isclose(pts.rms_theta.iloc[0], df.rms_theta.iloc[2], rtol=1e-12)
+    assert design_from_dict({"controllers": ["hnftsm"], "T": 0.2}).n_rollouts() == 1
+    with pytest.raises(ValueError, match="needs at least one axis"):
+        SweepDesign(kind="lhs", n_points=4)

@@ -125,7 +125,7 @@ def test_critical_values_per_seed_and_the_other_direction():
     [
         ("", "empty"),
         ("[mass_scale]\nlow = 2.0\nhigh = 1.0\n", "inverted"),
-        ("[wind]\nlow = 0.0\nhigh = 1.0\n", "parameter 'wind': unknown"),
+        ("[wind]\nlow = 0.0\nhigh = 1.0\n", "input 'wind': unknown"),
         ("[mass_scale]\nlow = -1.0\nhigh = 1.0\n", "low = -1: must be > 0"),
         ("[mass_scale]\nlow = 0.5\nhigh = 2.0\nnum = 3\n", "unknown key 'num'"),
         ("[mass_scale\nlow = 1\n", "malformed TOML"),

@@ -126,12 +126,11 @@ def add_parsers(sub) -> None:
 def _base(args):
     import math
 
-    from ipcjax.sweep.design import Axis, SweepDesign
+    from ipcjax.sweep.design import SweepDesign
 
     if not (args.T > 0 and math.isfinite(args.T)):
         raise BadInput(f"--T = {args.T:g}: must be > 0 s and finite")
     return SweepDesign(
-        axes=(Axis("theta0", values=(-0.05,)),),
         scenario=args.scenario,
         T=args.T,
         seeds=getattr(args, "seeds", 1),
@@ -190,7 +189,7 @@ def run_boundary(args) -> int:
             if not (decl.range.contains(v) or v == decl.range.low):
                 raise BadInput(f"{flag} {lo:g}:{hi:g}: {v:g} outside {name}'s range {decl.allowed}")
             decl.check_plausible(v, f"{flag} {lo:g}:{hi:g}: {name}")
-        return Input(name, lo, hi, log)
+        return Input(name, lo, hi, log=log)
 
     if not 0 < args.tolerance < 1:
         raise BadInput(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")

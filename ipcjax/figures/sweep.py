@@ -213,22 +213,31 @@ N_QUANTILES = 512  # an ECDF is drawn from this many exact quantiles, whatever t
 
 def _ecdf(df, out, written):
     fig, ax = plt.subplots(figsize=(9, 4.2))
+    shown = []
     for key, g in _groups(df):
         v = g.rms_theta.to_numpy(float)[~g.failed.to_numpy(bool)]
         if v.size:
             # exact quantiles on a fixed grid of levels, scaled by the survivors' share: the
             # curve tops out below 1 when rollouts failed (failures are not averaged in)
-            # (with as many levels as values this is the sample ECDF itself)
+            # (with as many levels as values this is the sample ECDF itself); it starts
+            # from 0 at the smallest value, so one rollout is a visible step too
             levels = np.arange(1, min(N_QUANTILES, v.size) + 1) / min(N_QUANTILES, v.size)
+            q = np.quantile(v, levels, method="inverted_cdf")
             ax.step(
-                np.quantile(v, levels, method="inverted_cdf"),
-                levels * v.size / len(g),
+                np.concatenate([q[:1], q]),
+                np.concatenate([[0.0], levels * v.size / len(g)]),
                 where="post",
                 label=f"{key} ({int(g.failed.sum())}/{len(g)} failed)",
             )
+            shown.append(v)
         else:  # every rollout failed: no curve, but the legend says so
             ax.plot([], [], ls="none", marker="x", label=f"{key} (all {len(g)} failed: no curve)")
-    ax.set_xscale("log")
+    values = np.concatenate(shown) if shown else np.zeros(0)
+    positive = values[values > 0]
+    # a log axis where the values span a decade or more; plain numbers on a narrow range
+    if positive.size and positive.max() >= 10 * positive.min():
+        ax.set_xscale("log")
+    ax.margins(x=0.05)
     ax.set_xlabel("angle RMS (rad)")
     ax.set_ylabel("fraction of all rollouts")
     ax.set_ylim(-0.02, 1.02)
@@ -327,5 +336,6 @@ def write_figures(df: pd.DataFrame, design: dict, out: str | Path) -> list[Path]
         _heatmaps(df, axes[0], axes[1], out, written, pooled=axes[2:])
     _ecdf(df, out, written)
     _survival(df, design["T"], out, written)
-    _seed_spread(df, axes[0], out, written, others=axes[1:])
+    if axes:  # a design without axes is one point: nothing to spread along
+        _seed_spread(df, axes[0], out, written, others=axes[1:])
     return written

@@ -5,14 +5,20 @@ from __future__ import annotations
 import matplotlib.ticker as mticker
 import numpy as np
 
+from ipcjax import space
+
 __all__ = ["scale_axis", "is_scale"]
 
 _SCALE_TICKS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 
 
 def is_scale(name: str) -> bool:
-    """A ratio to nominal (``mass_scale``, ``cart_mass_scale`` ...): drawn on a log axis."""
-    return name.endswith("mass_scale")
+    """A ratio to nominal (``mass_scale``, ``length_scale`` ...: declared ``log_scale`` in
+    the parameter space), drawn on a log axis."""
+    try:
+        return space.info(name).log_scale
+    except ValueError:  # a column that is no parameter (a table of someone else's)
+        return False
 
 
 def _times(v, _pos=None) -> str:

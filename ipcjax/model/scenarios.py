@@ -42,9 +42,15 @@ class Scenario:
         "true cart mass / nominal M (x3 in the paper's uncertainty case)",
         positive(),
         plausible=(1e-2, 1e2),
+        log_scale=True,
     )
     pole_mass_scale: float = param(
-        1.0, "x nominal", "true pendulum mass / nominal m", positive(), plausible=(1e-2, 1e2)
+        1.0,
+        "x nominal",
+        "true pendulum mass / nominal m",
+        positive(),
+        plausible=(1e-2, 1e2),
+        log_scale=True,
     )
     length_scale: float = param(
         1.0,
@@ -52,6 +58,7 @@ class Scenario:
         "true pendulum length / nominal L (the controller keeps L)",
         positive(),
         plausible=(1e-2, 1e2),
+        log_scale=True,
     )
     shock_amplitude: float = param(
         0.0, "N", "force of the rectangular shock", plausible=(-1e4, 1e4)

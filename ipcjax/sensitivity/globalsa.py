@@ -251,7 +251,7 @@ def dgsm(
     return pd.DataFrame(rows)
 
 
-_BASE = SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+_BASE = SweepDesign(seeds=1)
 
 
 def _design(points: pd.DataFrame, controller, base: SweepDesign | None) -> SweepDesign:

@@ -1,53 +1,28 @@
-"""Uncertain inputs of a global sensitivity analysis: independent and uniform on a range,
-in the value or in its logarithm."""
+"""Uncertain inputs of a sensitivity analysis: the package's one uncertain-parameter type,
+:class:`~ipcjax.uncertain.Uncertain`, here uniform on a range, in the value or in its
+logarithm."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
-
-import numpy as np
+from typing import ClassVar
 
 from ipcjax.errors import BadInput
+from ipcjax.uncertain import Uncertain
 
 __all__ = ["Input"]
 
 
-@dataclasses.dataclass(frozen=True)
-class Input:
+class Input(Uncertain):
     """An input uniform on ``[low, high]`` (``log=True``: ``log(value)`` is uniform).
 
     ``z`` is the uniform coordinate (the value, or its log); derivative-based measures are
     taken with respect to ``z``, so that the DGSM bound for uniform inputs applies.
+    Messages call it an input.
     """
 
-    name: str
-    low: float
-    high: float
-    log: bool = False
+    ROLE: ClassVar[str] = "input"
 
     def __post_init__(self):
-        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.high > self.low):
-            raise BadInput(
-                f"input {self.name}: range [{self.low:g}, {self.high:g}] must be finite with "
-                "high > low"
-            )
-        if self.log and self.low <= 0:
-            raise BadInput(f"input {self.name}: log = true needs low > 0, got {self.low:g}")
-
-    @property
-    def z_range(self) -> tuple[float, float]:
-        if self.log:
-            return (math.log(self.low), math.log(self.high))
-        return (self.low, self.high)
-
-    def from_unit(self, u):
-        """Values for points ``u`` in ``[0, 1)``."""
-        lo, hi = self.z_range
-        return self.from_z(lo + np.asarray(u) * (hi - lo))
-
-    def from_z(self, z):
-        return np.exp(z) if self.log else z
-
-    def to_z(self, v):
-        return np.log(v) if self.log else v
+        super().__post_init__()
+        if not self.bounded or self.dist not in (None, "uniform", "loguniform"):
+            raise BadInput(f"input {self.name}: needs a range low, high (uniform in z)")

@@ -28,7 +28,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
+from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.engine import params_for_rows
 
 __all__ = [
@@ -99,7 +99,7 @@ def local_sensitivities(
         ``name``, ``value`` (of the metric), ``derivative``, ``elasticity``, ``failed``.
     """
     spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
-    population = population or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    population = population or SweepDesign(seeds=1)
     design = dataclasses.replace(population, controllers=(spec.name,))
     names = tuple(names or default_names(spec.name))
     for n in names:

@@ -21,6 +21,7 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -33,6 +34,7 @@ from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
 from ipcjax.sim.params import MAX_SEED
+from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table
 
 __all__ = [
     "Axis",
@@ -47,75 +49,13 @@ __all__ = [
 KINDS = ("grid", "zip", "random", "lhs", "sobol")
 
 
-@dataclasses.dataclass(frozen=True)
-class Axis:
-    """One swept name: explicit ``values``, or a range ``[low, high]``.
+class Axis(Uncertain):
+    """One swept name: an :class:`~ipcjax.uncertain.Uncertain` -- explicit ``values``, a
+    range ``[low, high]`` (a grid needs ``num`` points; ``log=True``: geometric spacing,
+    log-uniform draws), or a distribution that random designs sample and a grid takes
+    ``num`` quantiles of. Messages call it an axis."""
 
-    For a grid, a range needs ``num`` points (``log=True``: geometric spacing); random
-    designs draw in ``[low, high]`` (uniformly, or log-uniformly with ``log=True``).
-    """
-
-    name: str
-    low: float | None = None
-    high: float | None = None
-    num: int | None = None
-    values: tuple[float, ...] | None = None
-    log: bool = False
-
-    def __post_init__(self):
-        where = f"axis {self.name}"
-        try:
-            decl = space.info(self.name)
-        except ValueError as exc:
-            raise BadInput(f"axis {self.name!r}: {str(exc).split(': ', 1)[1]}") from None
-        if self.values is not None:
-            vals = np.asarray(self.values, float)
-            if vals.size == 0:
-                raise BadInput(f"{where}: values = []: must not be empty")
-            object.__setattr__(self, "values", tuple(float(v) for v in vals.ravel()))
-            bad = [v for v in self.values if not decl.range.contains(v)]
-            if bad:
-                raise BadInput(f"{where}: value {bad[0]:g}: must be {decl.allowed}")
-            return
-        if self.low is None or self.high is None:
-            raise BadInput(f"{where}: needs values = [...] or low and high")
-        for end in ("low", "high"):
-            v = float(getattr(self, end))
-            if not decl.range.contains(v):
-                raise BadInput(f"{where}: {end} = {v:g}: must be {decl.allowed}")
-        if not self.high > self.low:
-            raise BadInput(
-                f"{where}: range [{self.low:g}, {self.high:g}] is empty "
-                "or reversed: high must be > low"
-            )
-        if self.log and self.low <= 0:
-            raise BadInput(f"{where}: log = true needs low > 0, got {self.low:g}")
-        if self.num is not None and not (
-            isinstance(self.num, int) and not isinstance(self.num, bool) and self.num >= 1
-        ):
-            raise BadInput(f"{where}: num = {self.num!r}: must be an integer >= 1")
-
-    @property
-    def size(self) -> int | None:
-        """Grid points along this axis (``None``: a range without ``num``)."""
-        return len(self.values) if self.values is not None else self.num
-
-    def grid(self) -> np.ndarray:
-        if self.values is not None:
-            return np.asarray(self.values)
-        if self.num is None:
-            raise BadInput(f"axis {self.name}: a grid needs num (or values)")
-        spacing = np.geomspace if self.log else np.linspace
-        return spacing(self.low, self.high, self.num)
-
-    def scale(self, unit: np.ndarray) -> np.ndarray:
-        """Map samples in [0, 1) onto the axis."""
-        if self.values is not None:
-            idx = np.minimum((unit * len(self.values)).astype(int), len(self.values) - 1)
-            return np.asarray(self.values)[idx]
-        if self.log:
-            return np.exp(np.log(self.low) + unit * (np.log(self.high) - np.log(self.low)))
-        return self.low + unit * (self.high - self.low)
+    ROLE: ClassVar[str] = "axis"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,7 +91,7 @@ class SweepDesign:
             long as they are inside its allowed range.
     """
 
-    axes: tuple[Axis, ...]
+    axes: tuple[Axis, ...] = ()
     controllers: tuple[str, ...] = CONTROLLERS
     kind: str = "grid"
     n_points: int | None = None
@@ -188,8 +128,11 @@ class SweepDesign:
                 gain_name(k): float(v) for k, v in vals.items()
             }
         object.__setattr__(self, "gains", gains)
-        if not self.axes:
-            raise BadInput("axes: at least one axis is needed")
+        if not self.axes and self.kind != "grid":
+            raise BadInput(
+                f"design = {self.kind!r} needs at least one axis (a design without axes is "
+                "one point, the scenario with its fixed values: kind grid)"
+            )
         names = [a.name for a in self.axes]
         if len(set(names)) != len(names):
             raise BadInput(f"axes = {names}: each axis may appear once")
@@ -204,7 +147,7 @@ class SweepDesign:
         space.check_distinct(names + list(self.values))
         with space.implausible_allowed(self.allow_implausible):
             for a in self.axes:  # the ends (or values) of each axis: every row lies within
-                ends = a.values if a.values is not None else (a.low, a.high)
+                ends = a.values if a.values is not None else (a.low, a.high) if a.bounded else ()
                 space.info(a.name).check(np.asarray(ends, float), f"axis {a.name}")
             for name, value in self.values.items():
                 space.info(name).check(value, f"set {name}")
@@ -309,7 +252,7 @@ class SweepDesign:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # balance: see sobol_warning
                 unit = qmc.Sobol(d=d, scramble=True, seed=self.design_seed).random(self.n_points)
-        return pd.DataFrame({a.name: a.scale(unit[:, i]) for i, a in enumerate(self.axes)})
+        return pd.DataFrame({a.name: a.from_unit(unit[:, i]) for i, a in enumerate(self.axes)})
 
     def structures(self) -> list[ControllerSpec]:
         """Every controller structure in the design (one compilation each)."""
@@ -327,7 +270,7 @@ class SweepDesign:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["axes"] = [dataclasses.asdict(a) for a in self.axes]
+        d["axes"] = [a.as_dict() for a in self.axes]
         return d
 
     def fingerprint(self) -> str:
@@ -397,7 +340,7 @@ _TOP_KEYS = {
     "surrogates",
     "allow_implausible",
 }
-_AXIS_KEYS = {"low", "high", "num", "values", "log"}
+_AXIS_KEYS = set(TABLE_KEYS)
 
 
 def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
@@ -440,23 +383,11 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
         )
     if "plugins" in raw:  # first: the controllers and options below may be theirs
         plugins.load_all(raw["plugins"], beside=base)
-    axes_raw = raw.get("axes")
-    if not isinstance(axes_raw, dict) or not axes_raw:
-        raise BadInput("axes: the config needs at least one [axes.NAME] table")
+    axes_raw = raw.get("axes", {})  # none: one point, the scenario with its fixed values
+    if not isinstance(axes_raw, dict):
+        raise BadInput("axes: must be [axes.NAME] tables")
     flat = _flatten(axes_raw, lambda v: isinstance(v, dict) and bool(set(v) & _AXIS_KEYS), "axis")
-    axes = []
-    for name, spec in flat.items():
-        bad = set(spec) - _AXIS_KEYS
-        if bad:
-            raise BadInput(
-                f"axis {name}: unknown key {sorted(bad)[0]!r}: allowed keys are "
-                f"{', '.join(sorted(_AXIS_KEYS))}"
-            )
-        if "values" in spec and not isinstance(spec["values"], list):
-            raise BadInput(f"axis {name}: values = {spec['values']!r}: must be a list")
-        axes.append(
-            Axis(name=name, **{k: tuple(v) if k == "values" else v for k, v in spec.items()})
-        )
+    axes = [from_table(name, spec, "axis", cls=Axis) for name, spec in flat.items()]
     fixed = raw.get("set", {})
     if not isinstance(fixed, dict):
         raise BadInput(f"set = {fixed!r}: must be a table of NAME = VALUE")

@@ -292,9 +292,10 @@ def check_points(
 
 
 def _with_axes(design: SweepDesign, names) -> SweepDesign:
-    """``design`` with axes over ``names`` (values irrelevant: rows carry them)."""
+    """``design`` with axes over ``names`` and no other (values irrelevant: rows carry
+    them; points with a seed column alone run the base design's one point)."""
     axes = tuple(Axis(n, values=(float(space.info(n).default),)) for n in names)
-    return dataclasses.replace(design, axes=axes or design.axes, kind="grid")
+    return dataclasses.replace(design, axes=axes, kind="grid")
 
 
 def _barrier(name: str) -> None:

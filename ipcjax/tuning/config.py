@@ -117,7 +117,6 @@ def _train_design(controller: str) -> SweepDesign:
 def paper_scenario_design(controller: str, scenario: str, seeds: int = 16) -> SweepDesign:
     """One of the paper's four scenarios at 10 s, over held-out seeds."""
     return SweepDesign(
-        axes=(Axis("theta0", values=(-0.05,)),),
         controllers=(controller,),
         seeds=seeds,
         scenario=scenario,

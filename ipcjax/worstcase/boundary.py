@@ -29,14 +29,14 @@ from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
-from ipcjax.sweep.design import Axis, SweepDesign
+from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.engine import evaluate_points
 
 __all__ = ["critical_values", "summarize_critical", "boundary_curve"]
 
 
 def _base(base: SweepDesign | None, controller: str) -> SweepDesign:
-    base = base or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    base = base or SweepDesign(seeds=1)
     return dataclasses.replace(base, controllers=(controller,))
 
 
@@ -89,7 +89,8 @@ def critical_values(
         start: the safe end the walk starts from (default: the parameter's nominal value,
             clipped into the range).
         direction: ``"up"`` or ``"down"``.
-        log: geometric grid and midpoints (default: for mass and length scales).
+        log: geometric grid and midpoints (default: the name's declared scale, log for
+            mass and length scales).
         base: scenario, horizon and fixed values (default: nominal, 10 s).
         seeds: seeds for controllers that draw from a key (default ``base.seeds``);
             others run one.
@@ -107,8 +108,8 @@ def critical_values(
         raise BadInput(f"tolerance = {tolerance!r}: must be in (0, 1)")
     if direction not in ("up", "down"):
         raise BadInput(f"direction = {direction!r}: must be up or down")
-    log = name.endswith("scale") if log is None else log
-    Input(name, low, high, log)  # checks that a log range has low > 0
+    log = space.info(name).log_scale if log is None else log  # declared with the name
+    Input(name, low, high, log=log)  # checks that a log range has low > 0
     spec = ControllerSpec(controller)
     design = _base(base, controller)
     if start is None:

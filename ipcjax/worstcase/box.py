@@ -30,20 +30,25 @@ from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
+from ipcjax.uncertain import Uncertain
 
 __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Box:
-    """Named dimensions; the unit cube ``[0, 1]^d`` maps onto them."""
+    """Named dimensions (:class:`~ipcjax.uncertain.Uncertain` ranges); the unit cube
+    ``[0, 1]^d`` maps onto them."""
 
-    dims: tuple[Input, ...]
+    dims: tuple[Uncertain, ...]
 
     def __post_init__(self):
         object.__setattr__(self, "dims", tuple(self.dims))
         if not self.dims:
             raise BadInput("box: name at least one parameter with low and high")
+        for d in self.dims:
+            if not (isinstance(d, Uncertain) and d.bounded and d.dist is None):
+                raise BadInput(f"box: {d!r}: each dimension is a range, low and high")
         names = [d.name for d in self.dims]
         if len(set(names)) != len(names):
             raise BadInput(f"box: {names}: each name may appear once")
@@ -88,11 +93,7 @@ class Box:
         return pd.DataFrame({d.name: d.from_unit(u[:, k]) for k, d in enumerate(self.dims)})
 
     def to_unit(self, values: pd.DataFrame) -> np.ndarray:
-        cols = []
-        for d in self.dims:
-            lo, hi = d.z_range
-            cols.append((d.to_z(values[d.name].to_numpy(float)) - lo) / (hi - lo))
-        return np.stack(cols, axis=1)
+        return np.stack([d.to_unit(values[d.name].to_numpy(float)) for d in self.dims], axis=1)
 
     def from_theta(self, theta):
         """Values (traced-safe) for unconstrained ``theta`` (shape ``(d,)``): a sigmoid onto
@@ -141,7 +142,10 @@ def box_from_dict(raw: dict, where: str = "box") -> Box:
                 log = spec.get("log", False)
                 if not isinstance(log, bool):
                     raise BadInput(f"{where} {name}: log = {log!r}: must be true or false")
-                dims.append(Input(name, float(lo), float(hi), log))
+                try:
+                    dims.append(Input(name, float(lo), float(hi), log=log))
+                except ValueError as exc:  # an unknown name, a range outside the allowed
+                    raise BadInput(f"{where}: {exc}") from None
             elif spec:
                 visit(spec, name + ".")
             else:

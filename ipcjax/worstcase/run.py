@@ -209,6 +209,5 @@ def run_boundary(
 
 
 def _nominal() -> SweepDesign:
-    from ipcjax.sweep.design import Axis
 
-    return SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    return SweepDesign(seeds=1)

@@ -42,7 +42,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import declared, metric
 from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sweep.design import Axis, SweepDesign
+from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.engine import base_params, evaluate_points
 from ipcjax.worstcase.box import Box
 
@@ -212,7 +212,7 @@ SHARPNESS = 1000.0  # 1/rad: the soft max is within log(n)/beta = 0.009 rad of t
 
 
 def _design(base: SweepDesign | None, controller: str, sharpness: float) -> SweepDesign:
-    base = base or SweepDesign(axes=(Axis("theta0", values=(-0.05,)),), seeds=1)
+    base = base or SweepDesign(seeds=1)
     values = {"surrogate.beta_theta": sharpness, **base.values}  # the caller's value wins
     # the Monte Carlo baseline ranks its rows by the same smooth severity as the gradient
     return dataclasses.replace(base, controllers=(controller,), values=values, surrogates=True)
