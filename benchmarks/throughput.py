@@ -50,7 +50,7 @@ from _results import write_section  # noqa: E402
 import ipcjax  # noqa: E402,F401  (one host device per core)
 from ipcjax.control import elm  # noqa: E402
 from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
-from ipcjax.sweep.engine import evaluate, evaluate_points, sweep_lanes  # noqa: E402
+from ipcjax.sweep.population import evaluate, evaluate_points, sweep_lanes  # noqa: E402
 
 try:
     import numba
@@ -232,7 +232,7 @@ def compile_seconds(controller) -> tuple[float, float, float]:
 _RSS = """
 import sys, ipcjax
 from ipcjax.sweep import Axis, SweepDesign
-from ipcjax.sweep.engine import evaluate
+from ipcjax.sweep.population import evaluate
 B, T = int(sys.argv[1]), float(sys.argv[2])
 evaluate(SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=B // 8, log=True),),
                      controllers=("elm-hnftsm",), seeds=8, T=T), chunk_size=B)

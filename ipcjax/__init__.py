@@ -1,41 +1,58 @@
 """ipcjax: JAX-vectorised Monte Carlo robustness analysis of inverted-pendulum controllers.
 
-Importing the package enables 64-bit floats in JAX (``jax_enable_x64``): the simulator
-runs in float64 by default and in float32 on request (``SimConfig(dtype="float32")``).
-
 The layout follows the model specification (``docs/model.md``):
 
 - :mod:`ipcjax.model` -- plant (§1), integration and failure (§2), scenarios (§7);
 - :mod:`ipcjax.control` -- surfaces (§3), composition (§4), ELM (§5), the registry (§6);
 - :mod:`ipcjax.sim` -- the rollout (§2) and its metrics (§8);
-- :mod:`ipcjax.space` -- every traced number by name;
+- :mod:`ipcjax.space` -- every traced number by name; :mod:`ipcjax.uncertain` -- one
+  uncertain parameter (values, range or distribution);
 - :mod:`ipcjax.sweep` -- Monte Carlo designs, the sharded engine, statistics, reports;
-- :mod:`ipcjax.figures`, :mod:`ipcjax.cli`.
+- :mod:`ipcjax.figures`, :mod:`ipcjax.cli`, :mod:`ipcjax.plugins`.
+
+**What importing ipcjax changes in JAX.** A JAX library would rather leave process-wide
+flags to its user (equinox and diffrax do). ipcjax is as much an application as a library:
+its reference numbers are float64 and its sweeps shard over the CPU's cores, so on import
+it sets two flags, openly, and records what it did in :data:`JAX_SETUP`:
+
+1. ``jax_enable_x64 = True``: float64 is the default precision (``SimConfig(dtype=
+   "float32")`` runs in float32). Everything else in the process then gets 64-bit types by
+   default too, as with ``jax.config.update("jax_enable_x64", True)``.
+2. ``jax_num_cpu_devices`` = the number of cores (``IPCJAX_CPU_DEVICES=N`` chooses another
+   number; an explicit ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS`` wins). It
+   can only be set before JAX's backend starts: if something ran a JAX computation before
+   ``import ipcjax``, the devices stay as they are and :data:`JAX_SETUP` says so.
+
+``IPCJAX_KEEP_JAX_CONFIG=1`` before the import leaves both flags alone; a float64 rollout
+is then refused with a message unless the caller enables 64-bit types itself.
 """
 
 import os
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
+# What ipcjax set in JAX's configuration at import (see the module docstring).
+JAX_SETUP: dict[str, object] = {}
 
 
-def _use_every_core() -> None:
-    """One XLA CPU device per core, so that sweeps shard over all of them by default (XLA's
-    own threads do not scale the scan; sharding over host devices does, about 2x on 2
-    cores). ``IPCJAX_CPU_DEVICES=N`` chooses another number; an explicit
-    ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS`` wins; nothing changes if
-    JAX's backend is already running when ipcjax is imported."""
-    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+def _configure_jax() -> None:
+    if os.environ.get("IPCJAX_KEEP_JAX_CONFIG", "") not in ("", "0"):
+        JAX_SETUP.update(x64="left to the user", cpu_devices="left to the user")
         return
-    wanted = os.environ.get("IPCJAX_CPU_DEVICES") or os.cpu_count() or 1
+    jax.config.update("jax_enable_x64", True)
+    JAX_SETUP["x64"] = True
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        JAX_SETUP["cpu_devices"] = "XLA_FLAGS"
+        return
+    wanted = int(os.environ.get("IPCJAX_CPU_DEVICES") or os.cpu_count() or 1)
     try:
-        jax.config.update("jax_num_cpu_devices", int(wanted))
-    except Exception:  # noqa: BLE001 -- the backend started before us: keep what it has
-        pass
+        jax.config.update("jax_num_cpu_devices", wanted)
+        JAX_SETUP["cpu_devices"] = wanted
+    except RuntimeError:  # JAX's backend started before ipcjax was imported: keep its devices
+        JAX_SETUP["cpu_devices"] = "kept (JAX's backend had started)"
 
 
-_use_every_core()
+_configure_jax()
 
 from ipcjax import space  # noqa: E402
 
@@ -79,6 +96,7 @@ __version__ = "0.2.0"
 
 __all__ = [
     "CONTROLLERS",
+    "JAX_SETUP",
     "SCENARIOS",
     "ControlInfo",
     "Controller",

@@ -22,7 +22,7 @@ from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.loop import RolloutResult, rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 
-__all__ = ["build", "simulate", "evaluate", "jit_rollout"]
+__all__ = ["build", "simulate", "run_one", "jit_rollout"]
 
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(named_scenario("nominal")))
 
@@ -121,10 +121,10 @@ def simulate(
     With ``record=True`` the trajectory comes with it (the same program computes both).
     """
     config, params = build(controller, scenario, **kwargs)
-    return evaluate(config, params, jax.random.key(seed))
+    return run_one(config, params, jax.random.key(seed))
 
 
-def evaluate(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
+def run_one(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
     """One rollout of a built configuration: the scalar program, compiled once per
     ``config`` (no padded lane block), with its trajectory if ``config.record``. A start
     outside the failure limits is refused (:func:`~ipcjax.sim.params.check_initial_state`).

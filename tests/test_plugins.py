@@ -126,6 +126,7 @@ needs_package = pytest.mark.skipif(
 )
 
 
+@pytest.mark.slow  # CI runs the slow tests (and installs the package); ~15 s
 @needs_package
 def test_an_installed_controller_runs_through_every_command(tmp_path):
     """The entry point alone (no --plugin): params, simulate, sweep with its own option

@@ -1,6 +1,7 @@
 """The closed loop: batching, precision, failure containment, options, gradients, metrics."""
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -390,3 +391,23 @@ def test_every_controller_runs_with_its_own_gains_family():
 def test_public_api_is_importable():
     for name in ipcjax.__all__:
         assert hasattr(ipcjax, name), name
+
+
+def test_import_sets_jax_flags_openly_and_can_leave_them_alone():
+    """``import ipcjax`` turns on 64-bit types and one CPU device per core, and says so in
+    JAX_SETUP; with IPCJAX_KEEP_JAX_CONFIG=1 it leaves both alone, and a float64 rollout is
+    then refused in one line rather than run silently in float32."""
+    import subprocess
+    import sys
+
+    code = (
+        "import jax, ipcjax; print(ipcjax.JAX_SETUP, jax.config.jax_enable_x64);"
+        "\ntry: ipcjax.simulate('hnftsm', T=0.01)\nexcept ValueError as e: print('refused:', e)"
+    )
+    env = {**os.environ, "IPCJAX_KEEP_JAX_CONFIG": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert "'x64': 'left to the user'" in out.stdout and " False" in out.stdout, out.stderr
+    assert "refused: dtype = 'float64' needs 64-bit types" in out.stdout
+    import ipcjax
+
+    assert ipcjax.JAX_SETUP["x64"] is True and jax.config.jax_enable_x64

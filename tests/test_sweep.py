@@ -319,7 +319,7 @@ def test_cli_sweep_then_summarize_rebuilds_tables_and_figures(tmp_path):
     )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     # the default chunk: one lane block per device (2 x 1024 on two CPU cores)
-    from ipcjax.sweep.engine import sweep_lanes
+    from ipcjax.sweep.population import sweep_lanes
 
     devices = jax.local_devices()
     expected = len(devices) * sweep_lanes(devices)
@@ -382,7 +382,7 @@ def test_sweep_rows_agree_with_simulate_over_a_long_sliding_mode_horizon():
     with its single rollout to 1e-9 (measured: 1e-13), with the same failure flag, and the
     same settling and failure times."""
     from ipcjax.sim.batch import default_lanes
-    from ipcjax.sweep.engine import SWEEP_LANES, evaluate
+    from ipcjax.sweep.population import SWEEP_LANES, evaluate
 
     assert default_lanes("cpu") == SWEEP_LANES["cpu"]
     d = SweepDesign(
@@ -452,7 +452,7 @@ def test_design_seeds_reach_the_same_limit_as_the_command_line():
     import dataclasses
 
     from ipcjax.sim.params import MAX_SEED
-    from ipcjax.sweep.engine import evaluate
+    from ipcjax.sweep.population import evaluate
 
     d = SweepDesign(
         axes=(Axis("mass_scale", values=(1.5,)),),
@@ -472,7 +472,7 @@ def test_design_seeds_reach_the_same_limit_as_the_command_line():
 def test_a_design_without_axes_is_one_point_and_seed_only_points_run():
     """No dummy axis: a design without axes runs the scenario with its fixed values once
     per seed; points that carry only a seed column run too (they raised KeyError 'theta0')."""
-    from ipcjax.sweep.engine import evaluate, evaluate_points
+    from ipcjax.sweep.population import evaluate, evaluate_points
 
     d = SweepDesign(controllers=("elm-hnftsm",), seeds=3, T=0.2, scenario="shock")
     df = evaluate(d)

@@ -14,7 +14,7 @@ import ipcjax
 from ipcjax.sensitivity import Input
 from ipcjax.sim import metrics
 from ipcjax.sweep import Axis, SweepDesign
-from ipcjax.sweep.engine import evaluate_points
+from ipcjax.sweep.population import evaluate_points
 from ipcjax.worstcase import Box, box_from_dict, gradient_search, monte_carlo
 from ipcjax.worstcase.boundary import _bisect, critical_values, summarize_critical
 from ipcjax.worstcase.search import ascend, distinct
@@ -33,6 +33,20 @@ def test_ascent_finds_the_known_maximum_of_a_fixed_function():
     best = thetas[-1][np.argmax(values[-1])]
     np.testing.assert_allclose(1 / (1 + np.exp(-best)), a, atol=2e-3)
     assert np.all(np.diff(values.max(axis=1))[-50:] >= -1e-9)  # it settles on the top
+
+
+def test_a_start_whose_gradient_is_not_finite_stays_and_the_others_climb():
+    """optax's apply_if_finite per start: a non-finite gradient does not move its start
+    (and spreads no NaN); the others still climb."""
+
+    def f(theta):
+        # finite where theta_0 >= 0.5 (the first start, climbing to 1); NaN below
+        return -jnp.sum((theta - 1.0) ** 2) + 0.0 * jnp.sqrt(theta[0] - 0.5), jnp.zeros(())
+
+    theta0 = np.array([[3.0, 0.0], [0.0, 0.0]])
+    thetas, values, _ = ascend(f, theta0, steps=20, learning_rate=0.1)
+    np.testing.assert_array_equal(thetas[-1][1], theta0[1])  # the NaN start stayed
+    assert np.all(np.isfinite(thetas[-1])) and values[-1][0] > values[0][0]  # the other climbed
 
 
 def test_bisection_finds_a_known_threshold_within_its_tolerance():

@@ -183,7 +183,7 @@ def _spec(args):
 
 def run(args) -> int:
     from ipcjax import space
-    from ipcjax.api import build, evaluate
+    from ipcjax.api import build, run_one
     from ipcjax.gainsfile import read_gains
     from ipcjax.sim import metrics
     from ipcjax.sim.params import check_initial_state
@@ -240,7 +240,7 @@ def run(args) -> int:
     check_initial_state(params, labels)
     import jax
 
-    result = evaluate(config, params, jax.random.key(args.seed))
+    result = run_one(config, params, jax.random.key(args.seed))
     out = metrics.to_dict(result.metrics)
     shown = {n: v for n, v in values.items() if not labels[n].startswith("--gains")}
     changed = ", ".join(f"{n}={v:g}" for n, v in shown.items())

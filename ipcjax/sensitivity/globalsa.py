@@ -48,7 +48,7 @@ from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_function
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
-from ipcjax.sweep.engine import evaluate_points, params_for_rows
+from ipcjax.sweep.population import evaluate_points, params_for_rows
 
 __all__ = [
     "saltelli_sample",

@@ -29,7 +29,7 @@ from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.engine import params_for_rows
+from ipcjax.sweep.population import params_for_rows
 
 __all__ = [
     "DEFAULT_METRICS",

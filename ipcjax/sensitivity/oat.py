@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ipcjax.sweep.design import Axis, SweepDesign
-from ipcjax.sweep.engine import evaluate
+from ipcjax.sweep.population import evaluate
 
 __all__ = ["one_at_a_time"]
 

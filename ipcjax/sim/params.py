@@ -114,6 +114,11 @@ class SimConfig:
             )
         if self.dtype not in DTYPES:
             raise BadInput(f"dtype = {self.dtype!r}: must be one of {', '.join(DTYPES)}")
+        if self.dtype == "float64" and not jax.config.jax_enable_x64:
+            raise BadInput(
+                "dtype = 'float64' needs 64-bit types in JAX, which are off "
+                '(jax.config.update("jax_enable_x64", True), or dtype = "float32")'
+            )
 
 
 @pytree_dataclass

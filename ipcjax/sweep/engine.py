@@ -1,7 +1,9 @@
 """Run a :class:`~ipcjax.sweep.design.SweepDesign`: chunked, sharded, resumable.
 
-Per controller structure one function is compiled: ``shard_map`` over the devices of a
-1-D mesh, each device running :func:`ipcjax.sim.batch.metrics_in_lanes` on its share. A chunk
+The engine does what an engine does -- chunks, devices, processes, resume and the files --
+around the population evaluator (:mod:`ipcjax.sweep.population`), which computes each
+chunk: per controller structure one function, ``shard_map`` over the devices of a 1-D
+mesh, each device running :func:`ipcjax.sim.batch.metrics_in_lanes` on its share. A chunk
 of rows is padded to a multiple of ``devices x lanes`` and its metrics are written to
 ``OUT/chunks/`` as soon as they are back (the folder's files: :mod:`ipcjax.sweep.store`),
 so an interruption loses at most the chunk in flight; ``resume=True`` skips the chunks
@@ -12,8 +14,6 @@ on the chunk size or the number of devices.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import json
 import os
 import platform
@@ -21,27 +21,31 @@ from collections.abc import Callable
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
-from jax.sharding import Mesh, PartitionSpec
 
-from ipcjax import __version__, space
-from ipcjax.control.registry import ControllerSpec, make
+from ipcjax import __version__
 from ipcjax.errors import BadInput
-from ipcjax.model.failure import FAILURE_REASONS
-from ipcjax.model.scenarios import scenario as named_scenario
-from ipcjax.sim import metrics as metrics_lib
-from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lanes
-from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
-from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
+from ipcjax.sim.params import n_steps_for
+from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.interrupt import (
     Interrupted,
     deferred_interrupts,
     raise_if_interrupted,
     wait_for,
+)
+from ipcjax.sweep.population import (  # the evaluator the engine adds files around
+    check_points,
+    check_sizes,
+    chunk_runner,
+    dispatch,
+    evaluate,
+    evaluate_points,
+    frame,
+    local_devices,
+    params_for_rows,
+    structures,
+    sweep_lanes,
 )
 from ipcjax.sweep.store import (
     MANIFEST_FILE,
@@ -70,74 +74,6 @@ __all__ = [
 ]
 
 
-def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
-    """The parameters every rollout of ``spec`` starts from: its Table 2 gains, the
-    design's scenario preset and ``dt``, and the design's fixed values."""
-    base = SimParams(
-        gains=spec.entry.gains(), scenario=named_scenario(design.scenario), dt=design.dt
-    )
-    with space.implausible_allowed(design.allow_implausible):
-        base = space.update(base, design.values, {n: f"set {n}" for n in design.values})
-        return space.update(base, design.gains.get(spec.name, {}))
-
-
-def params_for_rows(
-    design: SweepDesign, spec: ControllerSpec, rows: pd.DataFrame, label: str = "axis"
-) -> SimParams:
-    """Batched :class:`SimParams` of ``spec`` for a block of rows (leading axis = rows);
-    each axis column is set by name (:func:`ipcjax.space.set`), checked as a whole
-    (a message names ``"<label> <name>"``)."""
-    n = len(rows)
-    batch = jax.tree.map(
-        lambda x: np.broadcast_to(np.asarray(x, float), (n,) + np.shape(x)),
-        base_params(design, spec),
-    )
-    labels = {n: f"set {n}" for n in design.values}
-    with space.implausible_allowed(design.allow_implausible):
-        for axis in design.axes:
-            labels[axis.name] = f"{label} {axis.name}"
-            batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), labels[axis.name])
-    check_initial_state(batch, labels)
-    return batch
-
-
-def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:
-    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``.
-
-    One compiled function per structure, device set and lane width, kept for the life of
-    the process: a second sweep of the same structure (a notebook does this all the time)
-    does not compile again.
-    """
-    # The controller object is part of the key: re-registering a name makes a new one.
-    return _chunk_runner(config, tuple(devices), lanes, make(config.controller))
-
-
-@functools.lru_cache(maxsize=64)
-def _chunk_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> Callable:
-    del controller
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    spec = PartitionSpec("batch")
-
-    def local(params, keys):
-        return metrics_in_lanes(config, params, keys, lanes)
-
-    # check_vma=False: the scan carries start from constants (zeros) and become per-device
-    # values; every input and output is split along the batch axis, so nothing is replicated.
-    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
-
-
-def _metrics_frame(m, n, surrogates: bool) -> pd.DataFrame:
-    """The metrics of the first ``n`` rows: SPEC §8's, and the surrogates if computed."""
-    cols = {}
-    for name, value in m.items():
-        metric = metrics_lib.metric(name)
-        if metric.surrogate and not surrogates:
-            continue
-        v = np.asarray(value)[:n]
-        cols[name] = np.asarray(FAILURE_REASONS)[v] if metric.kind == "reason" else v
-    return pd.DataFrame(cols)
-
-
 def _versions(devices, processes: int = 1) -> dict:
     import numpy
     import scipy
@@ -153,149 +89,6 @@ def _versions(devices, processes: int = 1) -> dict:
         "devices": len(devices) * processes,
         "processes": processes,
     }
-
-
-# The lane width per platform is one for every batch and sweep (ipcjax.sim.batch.LANES), so
-# a rollout's row is the same, bit for bit, in any sweep of any chunk size.
-SWEEP_LANES = LANES
-
-
-def sweep_lanes(devices) -> int:
-    """The default lane width on these devices' platform."""
-    return default_lanes(devices[0].platform)
-
-
-def _check_sizes(chunk_size, lanes):
-    if not (isinstance(chunk_size, int) and chunk_size >= 1):
-        raise BadInput(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
-    if not (isinstance(lanes, int) and lanes >= 1):
-        raise BadInput(f"lanes = {lanes!r}: must be an integer >= 1")
-
-
-def _devices(devices: int | None) -> list:
-    available = jax.local_devices()  # this process's own (all of them in a single process)
-    n_dev = len(available) if devices is None else devices
-    if not (isinstance(n_dev, int) and 1 <= n_dev <= len(available)):
-        raise BadInput(
-            f"devices = {devices!r}: must be between 1 and the {len(available)} "
-            "device(s) this process has (on CPU ipcjax makes one per core; "
-            "IPCJAX_CPU_DEVICES=N before starting chooses another number)"
-        )
-    return available[:n_dev]
-
-
-def _structures(design: SweepDesign, table: pd.DataFrame):
-    """``(index, spec, rows)`` for each controller structure of the design."""
-    option_cols = option_columns(design.structures())
-    for s_idx, spec in enumerate(design.structures()):
-        taken = spec.option_dict()
-        mask = table.controller == spec.name
-        for col in option_cols:
-            same = table[col].isna() if col not in taken else table[col].eq(taken[col])
-            mask &= same.fillna(False).astype(bool)
-        yield s_idx, spec, table[mask]
-
-
-def _chunk(design, spec, block: pd.DataFrame, devs, lanes) -> pd.DataFrame:
-    """The rows of one chunk with their metrics (one call of the compiled runner)."""
-    return _frame(design, block, _dispatch(design, spec, block, devs, lanes))
-
-
-def _frame(design, block: pd.DataFrame, m) -> pd.DataFrame:
-    """The rows of a chunk beside their computed metrics ``m`` (waits for them)."""
-    return pd.concat(
-        [block.reset_index(drop=True), _metrics_frame(m, len(block), design.surrogates)], axis=1
-    )
-
-
-def _dispatch(design, spec, block: pd.DataFrame, devs, lanes):
-    """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
-    config = SimConfig(
-        controller=spec,
-        n_steps=n_steps_for(design.T, design.dt),
-        dtype=design.dtype,
-        surrogates=design.surrogates,
-    )
-    runner = chunk_runner(config, devs, lanes)
-    params = params_for_rows(design, spec, block)
-    keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
-    params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
-    return runner(params, keys)
-
-
-def evaluate(
-    design: SweepDesign,
-    *,
-    chunk_size: int = 4096,
-    devices: int | None = None,
-    lanes: int | None = None,
-) -> pd.DataFrame:
-    """Every rollout of ``design``, in memory, nothing written: the same numbers as
-    :func:`run_sweep` (for analyses that build their own designs: sensitivities)."""
-    devs = _devices(devices)
-    lanes = sweep_lanes(devs) if lanes is None else lanes
-    _check_sizes(chunk_size, lanes)
-    table = rollout_table(design)
-    parts = [
-        _chunk(design, spec, rows.iloc[start : start + chunk_size], devs, lanes)
-        for _, spec, rows in _structures(design, table)
-        for start in range(0, len(rows), chunk_size)
-    ]
-    frame = pd.concat(parts, ignore_index=True).sort_values("rollout", ignore_index=True)
-    return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
-
-
-def evaluate_points(
-    base: SweepDesign,
-    controller: str | ControllerSpec,
-    points: pd.DataFrame,
-    *,
-    chunk_size: int = 4096,
-    devices: int | None = None,
-    lanes: int | None = None,
-) -> pd.DataFrame:
-    """One rollout per row of ``points`` (columns: parameter names, and optionally
-    ``seed``; default ``base.first_seed``), on ``base``'s scenario, horizon and fixed
-    values: the rows with their metrics, the same numbers as a sweep gives them."""
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
-    names = [c for c in points.columns if c != "seed"]
-    for name in names:
-        space.info(name, spec)  # a name this controller does not have fails here
-    design = dataclasses.replace(base, controllers=(spec.name,), axes=base.axes)
-    table = points.reset_index(drop=True).copy()
-    if "seed" not in table:
-        table["seed"] = base.first_seed
-    table.insert(0, "rollout", np.arange(len(table)))
-    devs = _devices(devices)
-    lanes = sweep_lanes(devs) if lanes is None else lanes
-    _check_sizes(chunk_size, lanes)
-    design = _with_axes(design, names)
-    parts = [
-        _chunk(design, spec, table.iloc[s : s + chunk_size], devs, lanes)
-        for s in range(0, len(table), chunk_size)
-    ]
-    frame = pd.concat(parts, ignore_index=True) if parts else table
-    return pa.Table.from_pandas(frame, preserve_index=False).to_pandas()
-
-
-def check_points(
-    base: SweepDesign, controller: str | ControllerSpec, points: pd.DataFrame, label="point"
-) -> None:
-    """Check that every row of ``points`` makes a valid rollout of ``controller`` on
-    ``base`` (ranges, initial state), computing nothing."""
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
-    names = [c for c in points.columns if c != "seed"]
-    for name in names:
-        space.info(name, spec)
-    design = _with_axes(dataclasses.replace(base, controllers=(spec.name,)), names)
-    params_for_rows(design, spec, points.reset_index(drop=True), label)
-
-
-def _with_axes(design: SweepDesign, names) -> SweepDesign:
-    """``design`` with axes over ``names`` and no other (values irrelevant: rows carry
-    them; points with a seed column alone run the base design's one point)."""
-    axes = tuple(Axis(n, values=(float(space.info(n).default),)) for n in names)
-    return dataclasses.replace(design, axes=axes, kind="grid")
 
 
 def _barrier(name: str) -> None:
@@ -359,7 +152,7 @@ def _checked_table(design: SweepDesign) -> pd.DataFrame:
     """:func:`check_design`, returning the design's row table."""
     check_size(design)
     table = rollout_table(design)
-    for _, spec, rows in _structures(design, table):
+    for _, spec, rows in structures(design, table):
         for start in range(0, len(rows), _CHECK_ROWS):
             params_for_rows(design, spec, rows.iloc[start : start + _CHECK_ROWS])
     return table
@@ -419,10 +212,10 @@ def run_sweep(
             is checked and before the folder is touched (to announce the run, or refuse
             it by raising).
     """
-    devs = _devices(devices)
+    devs = local_devices(devices)
     lanes = sweep_lanes(devs) if lanes is None else lanes
     chunk_size = len(devs) * lanes if chunk_size is None else chunk_size
-    _check_sizes(chunk_size, lanes)
+    check_sizes(chunk_size, lanes)
     table = _checked_table(design)
     total = len(table)
     out = Path(out)
@@ -454,7 +247,7 @@ def run_sweep(
     paths, g, saved = [], 0, 0
     with deferred_interrupts() as flag:
         try:  # the bar ends its line first, so that a message starts on its own
-            for s_idx, spec, rows in _structures(design, table):
+            for s_idx, spec, rows in structures(design, table):
                 for c_idx, start in enumerate(range(0, len(rows), chunk_size)):
                     block = rows.iloc[start : start + chunk_size]
                     path = chunk_dir / f"s{s_idx:02d}-c{c_idx:06d}.parquet"
@@ -462,13 +255,13 @@ def run_sweep(
                     mine, g = g % n_proc == rank, g + 1
                     done = resume and path.exists() and read_chunk(path, block) is not None
                     if mine and not done:
-                        m = _dispatch(design, spec, block, devs, lanes)
+                        m = dispatch(design, spec, block, devs, lanes)
                         if not wait_for(m, flag):  # a signal, and the chunk is still running
                             raise Interrupted(
                                 flag.signum, saved, total, chunk_dir, lost=len(block),
                                 in_flight=True,
                             )  # fmt: skip
-                        write_parquet(_frame(design, block, m), path, {"chunk": path.stem})
+                        write_parquet(frame(design, block, m), path, {"chunk": path.stem})
                         if on_chunk is not None:
                             on_chunk(path.stem)
                     saved += len(block) if mine else 0
@@ -490,8 +283,8 @@ def run_sweep(
             tmp = out / "rollouts.csv.tmp"
             first = True
             for batch in pq.ParquetFile(out / ROLLOUTS_FILE).iter_batches(batch_size=65_536):
-                frame = batch.to_pandas()
-                frame.to_csv(tmp, index=False, header=first, mode="w" if first else "a")
+                rows = batch.to_pandas()
+                rows.to_csv(tmp, index=False, header=first, mode="w" if first else "a")
                 first = False
             os.replace(tmp, out / "rollouts.csv")
         # A signal while the final table was written: it is complete, but say so and stop.

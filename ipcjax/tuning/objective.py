@@ -35,7 +35,7 @@ from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import Metrics, metric, smooth_names
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.engine import params_for_rows
+from ipcjax.sweep.population import params_for_rows
 from ipcjax.tuning.parametrize import Parametrization
 
 __all__ = ["Weights", "TrainingSet", "training_set", "rollout_cost", "population", "Objective"]

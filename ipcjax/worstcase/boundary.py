@@ -30,7 +30,7 @@ from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.engine import evaluate_points
+from ipcjax.sweep.population import evaluate_points
 
 __all__ = ["critical_values", "summarize_critical", "boundary_curve"]
 

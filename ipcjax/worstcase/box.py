@@ -83,7 +83,7 @@ class Box:
         for n in self.names:
             space.info(n, controller)
         if base is not None:
-            from ipcjax.sweep.engine import check_points
+            from ipcjax.sweep.population import check_points
 
             check_points(base, controller, self.corners(), label=label)
 

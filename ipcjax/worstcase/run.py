@@ -14,7 +14,7 @@ from ipcjax.figures import save_figure
 from ipcjax.figures.worstcase import boundary_figure, search_figure
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.engine import evaluate_points
+from ipcjax.sweep.population import evaluate_points
 from ipcjax.worstcase.boundary import boundary_curve, critical_values, summarize_critical
 from ipcjax.worstcase.box import Box
 from ipcjax.worstcase.search import gradient_search, lookup, monte_carlo

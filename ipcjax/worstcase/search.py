@@ -43,7 +43,7 @@ from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import declared, metric
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.engine import base_params, evaluate_points
+from ipcjax.sweep.population import base_params, evaluate_points
 from ipcjax.worstcase.box import Box
 
 __all__ = [
@@ -138,8 +138,9 @@ def confirmed_severity(df: pd.DataFrame, kind: str, T: float) -> np.ndarray:
 
 def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
     """Adam ascent of ``f(theta) -> (value, aux)`` from every row of ``theta0`` at once
-    (one vmapped batch), each row's gradient clipped to norm 1 and non-finite entries set
-    to 0.
+    (one vmapped batch), each row's gradient clipped to norm 1 (``optax.clip_by_global_norm``
+    per row) and a row whose gradient is not finite left in place for that step
+    (``optax.apply_if_finite``).
 
     Returns:
         ``(thetas, values, aux)``, stacked over the ``steps + 1`` evaluated iterates:
@@ -151,11 +152,16 @@ def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
         return -value, aux
 
     grad = jax.jit(jax.vmap(jax.value_and_grad(neg, has_aux=True)))
-    opt = optax.adam(learning_rate)
+    # optax's own pieces, per start (vmapped): the gradient clipped to norm 1, Adam, and a
+    # start whose gradient is not finite left where it is for that step
+    opt = optax.apply_if_finite(
+        optax.chain(optax.clip_by_global_norm(1.0), optax.adam(learning_rate)),
+        max_consecutive_errors=steps + 1,  # never apply a non-finite step
+    )
     theta = jnp.asarray(theta0, float)
     with jax.numpy_dtype_promotion("standard"):  # optax mixes int32 counts with floats
-        state = opt.init(theta)
-    update = jax.jit(opt.update)
+        state = jax.vmap(opt.init)(theta)
+    update = jax.jit(jax.vmap(opt.update))
     thetas, values, auxes = [], [], []
     for i in range(steps + 1):
         (v, aux), g = grad(theta)
@@ -164,9 +170,6 @@ def ascend(f, theta0, *, steps: int, learning_rate: float = 0.2):
         auxes.append(np.asarray(aux))
         if i == steps:
             break
-        g = jnp.where(jnp.isfinite(g), g, 0.0)  # a non-finite entry does not move its start
-        norm = jnp.linalg.norm(g, axis=1, keepdims=True)
-        g = g * jnp.minimum(1.0, 1.0 / jnp.maximum(norm, 1e-12))
         with jax.numpy_dtype_promotion("standard"):
             upd, state = update(g, state, theta)  # a descent step on -f
         theta = optax.apply_updates(theta, upd)
