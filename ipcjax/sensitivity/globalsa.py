@@ -45,7 +45,7 @@ from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
-from ipcjax.sensitivity.local import metric_function
+from ipcjax.sensitivity.local import metric_jacobians
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
 from ipcjax.sweep.population import evaluate_points, params_for_rows
@@ -295,24 +295,10 @@ def simulator_gradients(
         config = SimConfig(
             controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True
         )
-        f = metric_function(config, [i.name for i in inputs], metrics)
-        logs = jnp.asarray([i.log for i in inputs])
-
-        def g(zz, p, k):  # metrics as a function of the uniform coordinates
-            return f(jnp.where(logs, jnp.exp(zz), zz), p, k)
-
-        jac = jax.jit(jax.vmap(jax.jacfwd(lambda zz, p, k: g(zz, p, k)[0])))
-        val = jax.jit(jax.vmap(g))
-        V, J, F = [], [], []
-        for s in range(0, len(z), batch):
-            sl = slice(s, s + batch)
-            p = jax.tree.map(lambda x, sl=sl: jnp.asarray(x)[sl], params)
-            zz = jnp.asarray(z[sl])
-            J.append(np.asarray(jac(zz, p, keys[sl])))
-            v, fl = val(zz, p, keys[sl])
-            V.append(np.asarray(v))
-            F.append(np.asarray(fl))
-        return np.concatenate(V), np.concatenate(J), ~np.concatenate(F)
+        names, logs = [i.name for i in inputs], [i.log for i in inputs]
+        # the one derivative path (sensitivity.local): in each input's uniform coordinate
+        V, J, failed = metric_jacobians(config, names, metrics, params, keys, z, logs, batch)
+        return V, J, ~failed
 
     return model
 

@@ -15,6 +15,7 @@ reported (``failed`` column) and left out of the figures' distributions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import jax
@@ -32,6 +33,7 @@ from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.population import params_for_rows
 
 __all__ = [
+    "metric_jacobians",
     "DEFAULT_METRICS",
     "check_smooth",
     "default_names",
@@ -63,6 +65,40 @@ def check_smooth(metrics: Sequence[str]) -> None:
 def default_names(controller: str) -> tuple[str, ...]:
     """Every gain of the controller and every plant parameter."""
     return tuple(n for n, i in space.names(controller).items() if i.group in ("gains", "plant"))
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_jacobian(config: SimConfig, names: tuple, metrics: tuple, logs: tuple):
+    """One compiled, vmapped forward-mode pass: metrics, their Jacobian, failed."""
+    f = metric_function(config, names, metrics)
+    log = jnp.asarray(logs)
+
+    def g(z, p, k):  # the metrics as a function of each name's coordinate (value or log)
+        m, failed = f(jnp.where(log, jnp.exp(z), z), p, k)
+        return m, (m, failed)
+
+    return jax.jit(jax.vmap(jax.jacfwd(g, has_aux=True)))
+
+
+def metric_jacobians(config, names, metrics, params, keys, z, logs=None, batch: int = 32):
+    """Metrics (B, s), their derivatives (B, s, d) with respect to the coordinates ``z``
+    (B, d) of ``names`` -- the values, or their logs where ``logs`` says -- and the failure
+    flags (B,), over a batch of rollouts (``params`` leaves (B,), ``keys`` (B,)).
+
+    The one derivative path of the local and the global analyses: forward mode
+    (``jax.jacfwd``, which computes the metrics on the way), one compiled function per
+    structure, names, metrics and coordinates, run ``batch`` rollouts at a time."""
+    logs = tuple(bool(b) for b in (logs or [False] * len(names)))
+    run = _compiled_jacobian(config, tuple(names), tuple(metrics), logs)
+    J, F, failed = [], [], []
+    for start in range(0, len(z), batch):
+        sl = slice(start, start + batch)
+        p = jax.tree.map(lambda x, sl=sl: jnp.asarray(x)[sl], params)
+        jac, (value, fl) = run(jnp.asarray(z[sl]), p, keys[sl])
+        J.append(np.asarray(jac))
+        F.append(np.asarray(value))
+        failed.append(np.asarray(fl))
+    return np.concatenate(F), np.concatenate(J), np.concatenate(failed)
 
 
 def metric_function(config: SimConfig, names: Sequence[str], metrics: Sequence[str]):
@@ -109,18 +145,8 @@ def local_sensitivities(
     keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
     v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
     config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True)
-    f = metric_function(config, names, metrics)
-    jac = jax.jit(jax.vmap(jax.jacfwd(lambda v, p, k: f(v, p, k)[0])))
-    val = jax.jit(jax.vmap(f))
-    J, F, failed = [], [], []
-    for start in range(0, len(table), batch):
-        sl = slice(start, start + batch)
-        p = jax.tree.map(lambda x, sl=sl: jnp.asarray(x)[sl], params)
-        J.append(np.asarray(jac(jnp.asarray(v0[sl]), p, keys[sl])))
-        fv, fl = val(jnp.asarray(v0[sl]), p, keys[sl])
-        F.append(np.asarray(fv))
-        failed.append(np.asarray(fl))
-    J, F, failed = np.concatenate(J), np.concatenate(F), np.concatenate(failed)
+    check_smooth(metrics)
+    F, J, failed = metric_jacobians(config, names, metrics, params, keys, v0, batch=batch)
     rows = []
     base = table.reset_index(drop=True)
     for mi, metric_name in enumerate(metrics):
