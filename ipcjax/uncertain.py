@@ -164,7 +164,7 @@ class Uncertain:
         # an unbounded support must lie inside the allowed range of the name
         low = 0.0 if d == "lognormal" else -math.inf
         r = decl.range
-        if r.low > low or (r.low == low and not r.low_open and d == "normal") or r.high < math.inf:
+        if r.low > low or r.high < math.inf:
             hint = "lognormal or truncnormal" if r.low >= 0 else "truncnormal"
             raise BadInput(
                 f"{where}: dist = {d!r} reaches values outside {decl.allowed}; use {hint}"

@@ -481,6 +481,10 @@ def test_a_design_without_axes_is_one_point_and_seed_only_points_run():
     assert np.isclose(df.rms_theta.iloc[2], float(one.metrics.rms_theta), rtol=1e-12)
     pts = evaluate_points(d, "elm-hnftsm", pd.DataFrame({"seed": [2]}))
     assert np.isclose(pts.rms_theta.iloc[0], df.rms_theta.iloc[2], rtol=1e-12)
+    # a base design with an axis: its axes are not the points' columns (the old KeyError)
+    with_axis = SweepDesign(axes=(Axis("mass_scale", values=(1.5,)),), T=0.2, scenario="shock")
+    pts = evaluate_points(with_axis, "elm-hnftsm", pd.DataFrame({"seed": [2]}))
+    assert np.isclose(pts.rms_theta.iloc[0], df.rms_theta.iloc[2], rtol=1e-12)
     assert design_from_dict({"controllers": ["hnftsm"], "T": 0.2}).n_rollouts() == 1
     with pytest.raises(ValueError, match="needs at least one axis"):
         SweepDesign(kind="lhs", n_points=4)

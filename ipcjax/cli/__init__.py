@@ -47,13 +47,9 @@ def build_parser() -> Parser:
 def _plugin_modules(argv) -> list[str]:
     """The ``--plugin MODULE`` values, read before the parser exists: the parser's choices
     (controllers, options) must include what the plugins register."""
-    out = []
-    for i, a in enumerate(argv):
-        if a == "--plugin" and i + 1 < len(argv):
-            out.append(argv[i + 1])
-        elif a.startswith("--plugin="):
-            out.append(a.split("=", 1)[1])
-    return out
+    pre = Parser(prog="ipcjax", add_help=False)  # one-line errors, as the full parser's
+    pre.add_argument("--plugin", action="append", default=[])
+    return pre.parse_known_args(argv)[0].plugin
 
 
 def _internal_error(exc: BaseException) -> int:

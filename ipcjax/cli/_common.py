@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from ipcjax.sim.params import MAX_SEED  # one seed limit for every entry point
+
 __all__ = [
     "Parser",
     "number",
@@ -19,7 +21,6 @@ __all__ = [
     "MAX_SEED",
 ]
 
-from ipcjax.sim.params import MAX_SEED  # noqa: E402  (one limit for every entry point)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -48,7 +48,8 @@ def add_option_flags(p) -> None:
         choices = None
         if all(o.choices for o in owners.values()):
             choices = list(dict.fromkeys(str(c) for o in owners.values() for c in o.choices))
-        help_text = f"{first.doc or 'controller option'} (default {first.default}; " + (
+        help_text = (
+            f"{first.doc or 'controller option'} (default {first.default}; "
             f"controllers: {', '.join(owners)})"
         )
         try:
@@ -140,8 +141,8 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def given_options(args) -> dict[str, str]:
-    """The options typed on the command line, by name (as text): flags and ``--option``."""
+def given_options(args) -> dict[str, tuple[str, str]]:
+    """The options typed on the command line: name -> (the flag used, the text typed)."""
     from ipcjax.control.registry import option_names
 
     given = {}
@@ -160,10 +161,11 @@ def given_options(args) -> dict[str, str]:
     return given
 
 
-def spec_from_args(controller: str, args):
-    """The :class:`ControllerSpec` of ``controller`` with the options typed for it."""
-    from ipcjax.control.registry import ControllerSpec, entry, parse_option
+def _spec(args):
+    """The :class:`ControllerSpec` of ``--controller`` with the options typed for it."""
+    from ipcjax.control.registry import ControllerSpec, entry
 
+    controller = args.controller
     takes = entry(controller).options
     options = {}
     for option, (flag, text) in given_options(args).items():
@@ -173,12 +175,8 @@ def spec_from_args(controller: str, args):
                 f"{typed}: controller {controller} does not take it "
                 f"(its options: {', '.join(takes) or 'none'})"
             )
-        options[option] = parse_option(option, text, controller)
+        options[option] = takes[option].parse(option, text)
     return ControllerSpec(controller, **options)
-
-
-def _spec(args):
-    return spec_from_args(args.controller, args)
 
 
 def run(args) -> int:

@@ -41,7 +41,6 @@ __all__ = [
     "entry",
     "option_names",
     "options_named",
-    "parse_option",
     "spec_label",
     "make",
     "CONTROLLERS",
@@ -58,6 +57,21 @@ class Option:
     check: Callable[[Any], bool] | None = None
     allowed: str = ""
     doc: str = ""
+
+    def parse(self, name: str, text: str):
+        """A command-line string as a value, typed like the default (an integer, a
+        number, true/false, or text)."""
+        if isinstance(self.default, bool):
+            if text.lower() not in ("true", "false"):
+                raise BadInput(f"{name} = {text!r}: must be true or false")
+            return text.lower() == "true"
+        for kind, what in ((int, "an integer"), (float, "a number")):
+            if isinstance(self.default, kind):
+                try:
+                    return kind(text)
+                except ValueError:
+                    raise BadInput(f"{name} = {text!r}: must be {what}") from None
+        return text
 
     def validate(self, name: str, value) -> None:
         if self.choices is not None and value not in self.choices:
@@ -140,27 +154,6 @@ def option_names() -> tuple[str, ...]:
 def options_named(option: str) -> dict[str, Option]:
     """Controller name -> its declaration of ``option``, for the controllers that take it."""
     return {n: e.options[option] for n, e in _with_installed().items() if option in e.options}
-
-
-def parse_option(option: str, text: str, controller: str):
-    """A command-line string as the value of ``controller``'s ``option``, typed like the
-    option's default (an integer, a number, true/false, or text)."""
-    default = entry(controller).options[option].default
-    if isinstance(default, bool):
-        if text.lower() not in ("true", "false"):
-            raise BadInput(f"{option} = {text!r}: must be true or false")
-        return text.lower() == "true"
-    if isinstance(default, int):
-        try:
-            return int(text)
-        except ValueError:
-            raise BadInput(f"{option} = {text!r}: must be an integer") from None
-    if isinstance(default, float):
-        try:
-            return float(text)
-        except ValueError:
-            raise BadInput(f"{option} = {text!r}: must be a number") from None
-    return text
 
 
 def _present(value) -> bool:

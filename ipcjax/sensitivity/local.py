@@ -145,7 +145,6 @@ def local_sensitivities(
     keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
     v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
     config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True)
-    check_smooth(metrics)
     F, J, failed = metric_jacobians(config, names, metrics, params, keys, v0, batch=batch)
     rows = []
     base = table.reset_index(drop=True)

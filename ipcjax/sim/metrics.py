@@ -212,22 +212,23 @@ class Metric:
 # -- reductions the built-in metrics are made of -------------------------------------------
 
 
-def state_sum(term: Callable[[StateSample], jax.Array], final=_final_carry) -> Reduction:
-    """``sum over live state samples of term(sample)``, then ``final(sum, Final)``."""
+def _live_sum(term):
+    """The fold ``carry + alive * term(sample)``, for state samples and inputs alike."""
 
-    def fold(c, s: StateSample):
+    def fold(c, s):
         return c + s.alive.astype(c.dtype) * term(s)
 
-    return Reduction(state=fold, final=final)
+    return fold
+
+
+def state_sum(term: Callable[[StateSample], jax.Array], final=_final_carry) -> Reduction:
+    """``sum over live state samples of term(sample)``, then ``final(sum, Final)``."""
+    return Reduction(state=_live_sum(term), final=final)
 
 
 def control_sum(term: Callable[[ControlSample], jax.Array], final=_final_carry) -> Reduction:
     """``sum over live inputs of term(sample)``, then ``final(sum, Final)``."""
-
-    def fold(c, s: ControlSample):
-        return c + s.alive.astype(c.dtype) * term(s)
-
-    return Reduction(control=fold, final=final)
+    return Reduction(control=_live_sum(term), final=final)
 
 
 def _differences(term: Callable[[ControlSample], jax.Array]) -> Reduction:

@@ -124,9 +124,7 @@ class SweepDesign:
             if c not in self.controllers:
                 raise BadInput(f"gains for {c}: {c} is not among the controllers")
             gains_from_values(c, vals, f"gains of {c}: ")
-            gains[c] = {
-                gain_name(k): float(v) for k, v in vals.items()
-            }
+            gains[c] = {gain_name(k): float(v) for k, v in vals.items()}
         object.__setattr__(self, "gains", gains)
         if not self.axes and self.kind != "grid":
             raise BadInput(
