@@ -34,6 +34,9 @@ import dataclasses
 import math
 from typing import ClassVar
 
+import jax
+import jax.numpy as jnp
+import jax.scipy.special as jsp
 import numpy as np
 from scipy import special, stats
 
@@ -84,6 +87,9 @@ class Uncertain:
 
     # what messages call it: a sweep axis, a sensitivity input ... (the same type)
     ROLE: ClassVar[str] = ""
+    # whether low and high may sit on an open end of the name's allowed range (a tuning
+    # bound: its map approaches the end and never reaches it)
+    ENDS_ALLOWED: ClassVar[bool] = False
 
     @property
     def _where(self) -> str:
@@ -126,7 +132,8 @@ class Uncertain:
             v = getattr(self, end)
             if not _number(v):
                 raise BadInput(f"{where}: {end} = {v!r}: must be a number")
-            if not decl.range.contains(float(v)):
+            on_end = self.ENDS_ALLOWED and float(v) in (decl.range.low, decl.range.high)
+            if not (decl.range.contains(float(v)) or on_end):
                 raise BadInput(f"{where}: {end} = {float(v):g}: must be {decl.allowed}")
             object.__setattr__(self, end, float(v))
         if not self.high > self.low:
@@ -234,13 +241,33 @@ class Uncertain:
 
     def from_normal(self, z) -> np.ndarray:
         """Values for standard-normal coordinates ``z`` (exact in the tails for the
-        normal and lognormal, which need no CDF)."""
+        normal and lognormal, which need no CDF).
+
+        A JAX array (a traced one too) gives a JAX array, differentiable in ``z``: the
+        reliability methods' gradients and Hessians go through this map."""
+        if isinstance(z, jax.Array):
+            return self._from_normal_traced(z)
         z = np.asarray(z, float)
         if self.dist == "normal":
             return self.mu + self.sigma * z
         if self.dist == "lognormal":
             return np.exp(self.mu + self.sigma * z)
         return self.from_unit(special.ndtr(z))
+
+    def _from_normal_traced(self, z):
+        if self.values is not None:
+            raise BadInput(f"{self._where}: a set of values has no standard-normal coordinate")
+        if self.dist == "normal":
+            return self.mu + self.sigma * z
+        if self.dist == "lognormal":
+            return jnp.exp(self.mu + self.sigma * z)
+        if self.dist == "truncnormal":  # the inverse CDF of the cut normal, written out
+            a, b = (self.low - self.mu) / self.sigma, (self.high - self.mu) / self.sigma
+            pa, pb = special.ndtr(a), special.ndtr(b)
+            return self.mu + self.sigma * jsp.ndtri(pa + jsp.ndtr(z) * (pb - pa))
+        lo, hi = self.z_range
+        zz = lo + jsp.ndtr(z) * (hi - lo)
+        return jnp.exp(zz) if self.log else zz
 
     def to_normal(self, v) -> np.ndarray:
         """Standard-normal coordinates of values ``v``."""

@@ -41,3 +41,16 @@ def test_scale_smoke_run_measures_every_phase(tmp_path):
     text = out.read_text()
     assert "## Scale on CPU" in text and "| 1,000 |" in text
     assert "Peak RSS grows by" in text
+
+
+@pytest.mark.slow
+def test_the_openturns_comparison_runs_where_openturns_is_installed():
+    pytest.importorskip("openturns")  # a bench extra: CI's test install skips this
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "reliability_openturns.py"), "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=scaled(600),
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "ipcjax form" in r.stdout and "openturns subset" in r.stdout

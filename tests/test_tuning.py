@@ -72,10 +72,41 @@ def test_bounds_and_a_subset_of_free_gains():
         assert float(v["gains.k2"]) == 10.0  # fixed gains keep their start
     with pytest.raises(ValueError, match="gains.k9: controller hnftsm has no such gain"):
         make_parametrization("hnftsm", free=("gains.k9",))
-    with pytest.raises(ValueError, match="bounds gains.zeta1 = \\[0.5, 1.5\\]: must lie in"):
+    with pytest.raises(ValueError, match="bounds gains.zeta1: low = 0.5: must be in \\(1, 2\\)"):
         make_parametrization("hnftsm", free=("gains.zeta1",), bounds={"gains.zeta1": (0.5, 1.5)})
     with pytest.raises(ValueError, match="the start must lie inside"):
         make_parametrization("hnftsm", free=("gains.k1",), bounds={"gains.k1": (20.0, 40.0)})
+
+
+def test_bounds_are_uncertain_ranges_linear_or_log(tmp_path):
+    from ipcjax.tuning.config import load_config
+    from ipcjax.tuning.parametrize import Bound
+
+    # a log bound maps theta geometrically: its middle is the geometric mean
+    p = make_parametrization(
+        "hnftsm", free=("gains.k1",), bounds={"gains.k1": Bound("gains.k1", 1.0, 100.0, log=True)}
+    )
+    assert p.theta() == pytest.approx([0.0], abs=1e-12)  # the start, 10, is sqrt(1 * 100)
+    for t, lo, hi in ((-40.0, 1.0, 1.0001), (40.0, 99.99, 100.0)):
+        assert lo <= float(p.values(jnp.asarray([t]))["gains.k1"]) <= hi
+    # pairs and tables in a tuning file are the same type; an open end may be a bound
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(
+        'controller = "hnftsm"\nfree = ["gains.k1", "gains.k2"]\n'
+        '[bounds."gains.k1"]\nlow = 1.0\nhigh = 100.0\nlog = true\n'
+        "[bounds.gains]\nk2 = [0.0, 40.0]\n"
+    )
+    b = load_config(cfg).bounds
+    assert b["gains.k1"] == Bound("gains.k1", 1.0, 100.0, log=True)
+    assert isinstance(b["gains.k2"], Bound) and (b["gains.k2"].low, b["gains.k2"].log) == (
+        0.0,
+        False,
+    )
+    cfg.write_text('controller = "hnftsm"\n[bounds."gains.k1"]\nlow = 1\nhigh = 2\nwide = 3\n')
+    with pytest.raises(ValueError, match="bounds gains.k1: unknown key 'wide'"):
+        load_config(cfg)
+    with pytest.raises(ValueError, match="bounds gains.k1: log = true needs low > 0"):
+        Bound("gains.k1", 0.0, 10.0, log=True)
 
 
 def test_cvar_is_the_mean_of_the_worst_share():
@@ -292,3 +323,24 @@ def test_tuning_refuses_sign_switching_and_bad_settings():
     with pytest.raises(ValueError, match="weights.barrier = -1"):
         Weights(barrier=-1.0)
     assert entry("hnftsm").gains is HnftsmGains
+
+
+def test_the_tuned_structure_takes_the_training_design_s_options(tmp_path):
+    import dataclasses
+
+    from ipcjax.tuning.config import default_config, load_config
+
+    cfg = default_config("hnftsm")
+    assert cfg.spec.composition == "hierarchical"  # the default
+    paper = dataclasses.replace(
+        cfg, train=dataclasses.replace(cfg.train, options={"composition": ("paper",)})
+    )
+    assert paper.spec.composition == "paper"
+    assert all(d.options == {"composition": ("paper",)} for d in paper.heldout.values())
+    f = tmp_path / "t.toml"
+    f.write_text(
+        'controller = "hnftsm"\n[train]\nseeds = 1\n'
+        '[train.options]\ncomposition = ["paper", "hierarchical"]\n'
+    )
+    with pytest.raises(ValueError, match="one controller structure"):
+        load_config(f)

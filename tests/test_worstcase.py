@@ -138,7 +138,7 @@ def test_critical_values_per_seed_and_the_other_direction():
     "text,fragment",
     [
         ("", "empty"),
-        ("[mass_scale]\nlow = 2.0\nhigh = 1.0\n", "inverted"),
+        ("[mass_scale]\nlow = 2.0\nhigh = 1.0\n", "empty or reversed"),
         ("[wind]\nlow = 0.0\nhigh = 1.0\n", "input 'wind': unknown"),
         ("[mass_scale]\nlow = -1.0\nhigh = 1.0\n", "low = -1: must be > 0"),
         ("[mass_scale]\nlow = 0.5\nhigh = 2.0\nnum = 3\n", "unknown key 'num'"),
@@ -243,3 +243,28 @@ def test_the_corner_baseline_runs_every_corner_first_at_equal_cost():
     assert out.worst.failed and out.worst["mass_scale"] == pytest.approx(40.0)
     few = monte_carlo("hnftsm", box, rollouts=2, base=base, seed=0, corners_first=True)
     assert few.rollouts == 2 and len(few.trace) == 2
+
+
+def test_a_controller_s_options_reach_the_boundary_search_and_the_command_line(tmp_path):
+    from ipcjax.control.registry import ControllerSpec
+    from tests.inprocess import cli_here
+
+    base = SweepDesign(T=3.0, seeds=1)
+    sat = critical_values("hntsm", "mass_scale", 1.0, 6.0, base=base).iloc[0]
+    sign = ControllerSpec("hntsm", switching="sign")
+    other = critical_values(sign, "mass_scale", 1.0, 6.0, base=base).iloc[0]
+    assert other.controller == "hntsm (switching sign)" and sat.controller == "hntsm"
+    assert other.status == sat.status == "boundary"
+    assert abs(other.critical - sat.critical) > 10 * 1e-3 * sat.critical  # another controller
+    r = cli_here(
+        "boundary", "--controller", "hntsm", "--param", "mass_scale", "--T", "3",
+        "--option", "switching=sign", "--json", "--out", tmp_path / "b",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["controller"] == "hntsm (switching sign)"
+    assert d["critical"] == pytest.approx(other.critical, rel=2e-3)
+    bad = cli_here(
+        "boundary", "--controller", "lqr", "--param", "mass_scale", "--switching", "sign"
+    )
+    assert bad.returncode == 2 and "controller lqr does not take it" in bad.stderr

@@ -1,5 +1,5 @@
 """Command line: ``ipcjax simulate | sweep | summarize | params | metrics | tune |
-worst-case | boundary`` (also ``python -m ipcjax``).
+worst-case | boundary | reliability`` (also ``python -m ipcjax``).
 
 Bad input never produces a traceback: a :class:`~ipcjax.errors.BadInput` or a file-system
 error is one line on stderr and exit status 2. Anything else is a bug of ours: one line
@@ -18,7 +18,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> Parser:
-    from ipcjax.cli import metrics, params, simulate, sweep, tune, worstcase
+    from ipcjax.cli import metrics, params, reliability, simulate, sweep, tune, worstcase
 
     parser = Parser(
         prog="ipcjax",
@@ -32,6 +32,7 @@ def build_parser() -> Parser:
     metrics.add_parser(sub)
     tune.add_parser(sub)
     worstcase.add_parsers(sub)
+    reliability.add_parser(sub)
     for command in sub.choices.values():  # every command takes a user's plugins
         command.add_argument(
             "--plugin",

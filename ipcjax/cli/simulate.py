@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 from pathlib import Path
 
 from ipcjax.cli._common import add_set_option, number, positive_int, seed
+from ipcjax.cli._options import add_option_flags, controller_spec
+from ipcjax.cli._options import flag as flag_of
 from ipcjax.errors import BadInput
 
 __all__ = ["add_parser", "SHORTCUTS"]
@@ -26,50 +27,6 @@ SHORTCUTS = {
     "theta0": "theta0",
     "phi": "gains.phi",
 }
-
-
-def _flag(dest: str) -> str:
-    return "--" + dest.replace("_", "-")
-
-
-def _option_dest(option: str) -> str:
-    return f"option__{option}"
-
-
-def add_option_flags(p) -> None:
-    """A flag per static option of the registered controllers (``--composition``,
-    ``--n-hidden``, a plugin's own), read from their declarations, and ``--option
-    NAME=VALUE`` for any of them."""
-    from ipcjax.control.registry import option_names, options_named
-
-    for option in option_names():
-        owners = options_named(option)
-        first = next(iter(owners.values()))
-        choices = None
-        if all(o.choices for o in owners.values()):
-            choices = list(dict.fromkeys(str(c) for o in owners.values() for c in o.choices))
-        help_text = (
-            f"{first.doc or 'controller option'} (default {first.default}; "
-            f"controllers: {', '.join(owners)})"
-        )
-        try:
-            p.add_argument(
-                _flag(option),
-                dest=_option_dest(option),
-                metavar=None if choices else option.upper(),
-                choices=choices,
-                default=None,
-                help=help_text.replace("%", "%%"),
-            )
-        except argparse.ArgumentError:  # a plugin option named like a flag: --option only
-            continue
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any static option of the controller (ipcjax params lists them)",
-    )
 
 
 def add_parser(sub) -> None:
@@ -97,7 +54,7 @@ def add_parser(sub) -> None:
     for dest, name in SHORTCUTS.items():
         decl = space.info(name)
         p.add_argument(
-            _flag(dest),
+            flag_of(dest),
             dest=dest,
             type=number,
             default=None,
@@ -141,44 +98,6 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def given_options(args) -> dict[str, tuple[str, str]]:
-    """The options typed on the command line: name -> (the flag used, the text typed)."""
-    from ipcjax.control.registry import option_names
-
-    given = {}
-    for option in option_names():
-        value = getattr(args, _option_dest(option), None)
-        if value is not None:
-            given[option] = (_flag(option), value)
-    for item in getattr(args, "option", []):
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise BadInput(f"--option {item!r}: must be NAME=VALUE")
-        name = name.strip()
-        if name in given:
-            raise BadInput(f"option {name}: given twice ({given[name][0]} and --option)")
-        given[name] = ("--option", value.strip())
-    return given
-
-
-def _spec(args):
-    """The :class:`ControllerSpec` of ``--controller`` with the options typed for it."""
-    from ipcjax.control.registry import ControllerSpec, entry
-
-    controller = args.controller
-    takes = entry(controller).options
-    options = {}
-    for option, (flag, text) in given_options(args).items():
-        if option not in takes:
-            typed = f"{flag} {text}" if flag != "--option" else f"--option {option}={text}"
-            raise BadInput(
-                f"{typed}: controller {controller} does not take it "
-                f"(its options: {', '.join(takes) or 'none'})"
-            )
-        options[option] = takes[option].parse(option, text)
-    return ControllerSpec(controller, **options)
-
-
 def run(args) -> int:
     from ipcjax import space
     from ipcjax.api import build, run_one
@@ -186,7 +105,7 @@ def run(args) -> int:
     from ipcjax.sim import metrics
     from ipcjax.sim.params import check_initial_state
 
-    spec = _spec(args)
+    spec = controller_spec(args)
     values, labels = {}, {}
     if args.gains:
         _, values = read_gains(args.gains, controller=args.controller)
@@ -194,7 +113,7 @@ def run(args) -> int:
     typed = {}  # name -> value, from the flags and --set (a gains file may be overridden)
     for dest, name in SHORTCUTS.items():
         if getattr(args, dest) is not None:
-            typed[name], labels[name] = getattr(args, dest), _flag(dest)
+            typed[name], labels[name] = getattr(args, dest), flag_of(dest)
     for name, value in args.values:
         if name in typed:
             raise BadInput(f"--set {name}={value:g}: {name} is already set by {labels[name]}")

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ipcjax.cli._common import number, positive_int
+from ipcjax.cli._options import add_option_flags, controller_spec, given_options
 from ipcjax.errors import BadInput
 
 __all__ = ["add_parser"]
@@ -59,6 +60,7 @@ def add_parser(sub) -> None:
         "--out", default=None, help="output folder (default results/tuning/<controller>)"
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")
+    add_option_flags(p)  # the tuned structure's static options, from the declarations
     p.set_defaults(func=run)
 
 
@@ -84,6 +86,11 @@ def run(args) -> int:
             changes[key] = getattr(args, key)
     if args.no_baselines:
         changes["baselines"] = False
+    typed = given_options(args)
+    if typed:  # the structure to tune: the training design's options, as a file gives them
+        spec = controller_spec(args, cfg.controller)
+        chosen = {k: (v,) for k, v in spec.options if k in typed}
+        changes["train"] = dataclasses.replace(cfg.train, options={**cfg.train.options, **chosen})
     try:
         cfg = dataclasses.replace(cfg, **changes)
     except BadInput as exc:  # name the flag the user typed, not the config field

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ipcjax.cli._common import add_implausible_option, number, positive_int
+from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.errors import BadInput
 
 __all__ = ["add_parsers"]
@@ -37,6 +38,7 @@ def _common(p):
     p.add_argument("--T", type=number, default=10.0, help="horizon of every rollout, s")
     p.add_argument("--out", default=None, help="output folder")
     add_implausible_option(p)
+    add_option_flags(p)  # the controller's own static options, from its declaration
 
 
 def add_parsers(sub) -> None:
@@ -144,11 +146,12 @@ def run_worst_case(args) -> int:
 
     box = load_box(args.box)
     base = _base(args)
-    box.check(args.controller, base)  # at its corners: before any work
+    spec = controller_spec(args)
+    box.check(spec, base)  # at its corners: before any work
     out = Path(args.out or Path("results") / "worst_case" / args.controller)
     check_output_folder(out, "--out")
     comparison, outcomes = compare_searches(
-        args.controller,
+        spec,
         box,
         starts=args.starts,
         steps=args.steps,
@@ -158,7 +161,7 @@ def run_worst_case(args) -> int:
         grad_cost=args.grad_cost,
         compare=args.compare,
     )
-    write_worst_case(args.controller, box, comparison, outcomes, args.severity, out)
+    write_worst_case(spec.label, box, comparison, outcomes, args.severity, out)
     g = outcomes[("gradient", 0)].points
     cols = [d.name for d in box.dims] + ["failed", "failure_time", "max_abs_theta", "rms_theta"]
     print(g[cols].head(5).to_string(index=False))
@@ -204,9 +207,10 @@ def run_boundary(args) -> int:
     out = args.out or str(Path("results") / "boundary" / args.controller)
     check_output_folder(Path(out), "--out")
     ranges = Box((x,) if y is None else (x, y))
-    ranges.check(args.controller, _base(args), label="range corner")  # before any work
+    spec = controller_spec(args)
+    ranges.check(spec, _base(args), label="range corner")  # before any work
     result = run_boundary(
-        args.controller,
+        spec,
         x,
         y,
         base=_base(args),
@@ -226,7 +230,7 @@ def run_boundary(args) -> int:
             print(f"  {k:<{width}}{shown}")
     else:
         print(
-            f"boundary of {args.controller} over {x.name} x {y.name}: "
+            f"boundary of {spec.label} over {x.name} x {y.name}: "
             f"{len(result['boundary'])} rays"
         )
     print(f"wrote {out}/")

@@ -224,6 +224,12 @@ class ControllerSpec:
                 return v
         raise AttributeError(f"controller {self.name} has no option {key!r}")
 
+    @classmethod
+    def of(cls, controller: str | ControllerSpec) -> ControllerSpec:
+        """``controller`` itself if it is a spec, else the named controller with its
+        default options (what every function taking either calls first)."""
+        return controller if isinstance(controller, cls) else cls(controller)
+
     def __eq__(self, other):
         return isinstance(other, ControllerSpec) and (self.name, self.options) == (
             other.name,

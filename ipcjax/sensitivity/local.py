@@ -134,7 +134,7 @@ def local_sensitivities(
         One row per rollout, metric and name: the population's columns, ``metric``,
         ``name``, ``value`` (of the metric), ``derivative``, ``elasticity``, ``failed``.
     """
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     population = population or SweepDesign(seeds=1)
     design = dataclasses.replace(population, controllers=(spec.name,))
     names = tuple(names or default_names(spec.name))

@@ -44,6 +44,7 @@ __all__ = [
     "design_from_dict",
     "rollout_table",
     "option_columns",
+    "flatten_tables",
 ]
 
 KINDS = ("grid", "zip", "random", "lhs", "sobol")
@@ -341,7 +342,7 @@ _TOP_KEYS = {
 _AXIS_KEYS = set(TABLE_KEYS)
 
 
-def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
+def flatten_tables(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
     """``{"gains": {"k1": x}}`` -> ``{"gains.k1": x}`` (TOML's ``[axes.gains.k1]``)."""
     out = {}
     for key, value in table.items():
@@ -349,7 +350,7 @@ def _flatten(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
         if is_leaf(value):
             out[name] = value
         elif isinstance(value, dict) and value:
-            out.update(_flatten(value, is_leaf, where, name + "."))
+            out.update(flatten_tables(value, is_leaf, where, name + "."))
         else:
             raise BadInput(f"{where} {name}: must be a table with low/high/num or values")
     return out
@@ -384,12 +385,14 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
     axes_raw = raw.get("axes", {})  # none: one point, the scenario with its fixed values
     if not isinstance(axes_raw, dict):
         raise BadInput("axes: must be [axes.NAME] tables")
-    flat = _flatten(axes_raw, lambda v: isinstance(v, dict) and bool(set(v) & _AXIS_KEYS), "axis")
+    flat = flatten_tables(
+        axes_raw, lambda v: isinstance(v, dict) and bool(set(v) & _AXIS_KEYS), "axis"
+    )
     axes = [from_table(name, spec, "axis", cls=Axis) for name, spec in flat.items()]
     fixed = raw.get("set", {})
     if not isinstance(fixed, dict):
         raise BadInput(f"set = {fixed!r}: must be a table of NAME = VALUE")
-    fixed = _flatten(fixed, lambda v: not isinstance(v, dict), "set")
+    fixed = flatten_tables(fixed, lambda v: not isinstance(v, dict), "set")
     for name, value in fixed.items():
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise BadInput(f"set {name} = {value!r}: must be a number")

@@ -226,7 +226,7 @@ def evaluate_points(
     """One rollout per row of ``points`` (columns: parameter names, and optionally
     ``seed``; default ``base.first_seed``), on ``base``'s scenario, horizon and fixed
     values: the rows with their metrics, the same numbers as a sweep gives them."""
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     names = [c for c in points.columns if c != "seed"]
     for name in names:
         space.info(name, spec)  # a name this controller does not have fails here
@@ -252,7 +252,7 @@ def check_points(
 ) -> None:
     """Check that every row of ``points`` makes a valid rollout of ``controller`` on
     ``base`` (ranges, initial state), computing nothing."""
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     names = [c for c in points.columns if c != "seed"]
     for name in names:
         space.info(name, spec)

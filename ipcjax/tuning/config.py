@@ -26,8 +26,10 @@ from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, read_gains
 from ipcjax.model.scenarios import SCENARIOS
-from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict
+from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict, flatten_tables
 from ipcjax.tuning.objective import OBJECTIVES, Weights
+from ipcjax.tuning.parametrize import Bound
+from ipcjax.uncertain import from_table
 
 __all__ = ["TuneConfig", "default_config", "load_config", "PAPER_SCENARIOS"]
 
@@ -45,7 +47,8 @@ class TuneConfig:
         train: the training design (its controllers are replaced by ``controller``).
         heldout: named held-out designs, evaluated through the sweep engine.
         free: the free gains (dotted names); ``None``: every gain of the controller.
-        bounds: optional ``{name: (low, high)}``.
+        bounds: optional ``{name: Bound}`` (:class:`~ipcjax.uncertain.Uncertain` ranges,
+            linear or log) or ``{name: (low, high)}``.
         start: starting gains (``{name: value}``, e.g. from a gains file); else Table 2.
         weights: the per-rollout cost.
         objective: ``"mean"`` or ``"cvar"`` over the training rollouts.
@@ -72,6 +75,17 @@ class TuneConfig:
 
     def __post_init__(self):
         e = entry(self.controller)
+        if len(self.train.structures()) != 1:
+            raise BadInput(
+                "train: a tuning run tunes one controller structure: give one value per "
+                "option ([options] NAME = [value])"
+            )
+        # held-out designs run the tuned structure unless they name options of their own
+        heldout = {
+            k: d if d.options else dataclasses.replace(d, options=self.train.options)
+            for k, d in dict(self.heldout).items()
+        }
+        object.__setattr__(self, "heldout", heldout)
         if "switching" in e.options and self.train.options.get("switching", ("sat",)) != ("sat",):
             raise BadInput("switching: tuning needs sat(S/phi); sign(S) has no useful gradient")
         if self.objective not in OBJECTIVES:
@@ -89,6 +103,12 @@ class TuneConfig:
                 raise BadInput(f"{name} = {v!r}: must be {allowed}")
         if not self.heldout:
             raise BadInput("heldout: at least one held-out design is needed")
+
+    @property
+    def spec(self):
+        """The tuned controller structure: the controller with the training design's
+        options (``[options]`` in the file, or the command line's option flags)."""
+        return self.train.structures()[0]
 
 
 def _positive(v) -> bool:
@@ -251,15 +271,25 @@ def _design(raw, controller, path, where) -> SweepDesign:
 
 
 def _bounds(raw) -> dict:
+    """``[bounds]``: ``NAME = [low, high]``, or a table per name as every uncertain
+    parameter has (``[bounds."gains.k1"]`` with ``low``, ``high`` and ``log = true``)."""
     if not isinstance(raw, dict):
-        raise BadInput("bounds: must be a table of NAME = [low, high]")
+        raise BadInput("bounds: must be a table of NAME = [low, high] or [bounds.NAME] tables")
+
+    def is_leaf(v):
+        return not isinstance(v, dict) or bool(set(v) & {"low", "high", "log"})
+
     out = {}
-    for k, v in raw.items():
-        if isinstance(v, dict):  # [bounds.gains] k1 = [..]
-            for kk, vv in v.items():
-                out.update(_bounds({f"{k}.{kk}": vv}))
-            continue
-        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
-            raise BadInput(f"bounds {k} = {v!r}: must be [low, high]")
-        out[gain_name(k)] = (float(v[0]), float(v[1]))
+    for k, v in flatten_tables(raw, is_leaf, "bounds").items():
+        name = gain_name(k)
+        if isinstance(v, dict):
+            out[name] = from_table(name, v, "bounds", keys=("low", "high", "log"), cls=Bound)
+        elif isinstance(v, list) and len(v) == 2 and all(_is_number(x) for x in v):
+            out[name] = Bound.of(name, v)
+        else:
+            raise BadInput(f"bounds {k} = {v!r}: must be [low, high] or a table low, high, log")
     return out
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)

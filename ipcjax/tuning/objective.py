@@ -96,7 +96,7 @@ def training_set(design: SweepDesign, controller: str | ControllerSpec) -> Train
     The training rollouts use ``jax.checkpoint`` per sample, so reverse-mode memory grows
     with the horizon by the scan carry alone.
     """
-    spec = controller if isinstance(controller, ControllerSpec) else ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     design = dataclasses.replace(design, controllers=(spec.name,))
     table = rollout_table(design)
     params = jax.tree.map(jnp.asarray, params_for_rows(design, spec, table))

@@ -4,7 +4,8 @@ Each free gain is a smooth map of one real number ``theta_j``, chosen from its d
 range (:mod:`ipcjax.control.gains`) and the optional user bounds:
 
 - a bounded interval ``(lo, hi)`` (``zeta_i`` in ``(1, 2)``, or user bounds):
-  ``lo + (hi - lo) sigmoid(theta)``;
+  ``lo + (hi - lo) sigmoid(theta)``, or ``lo (hi / lo)^sigmoid(theta)`` for a bound
+  declared logarithmic (a gain tuned over decades);
 - ``> lo`` (the positive gains): ``lo + exp(theta)``, steps are relative changes;
 - ``Lambda_i > zeta_i`` (a declared :class:`~ipcjax._pytree.Constraint`): the lower end is
   ``zeta_i``'s current value, free or fixed, so the rule holds by construction.
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import jax.numpy as jnp
 import numpy as np
@@ -24,8 +26,37 @@ import numpy as np
 from ipcjax._pytree import param_specs
 from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
+from ipcjax.uncertain import Uncertain
 
-__all__ = ["Parametrization", "make_parametrization"]
+__all__ = ["Parametrization", "make_parametrization", "Bound"]
+
+
+class Bound(Uncertain):
+    """A user's bound on a free gain: the package's one uncertain-parameter type, here a
+    range ``[low, high]``, linear or (``log=True``) logarithmic. Messages call it a bound."""
+
+    ROLE: ClassVar[str] = "bounds"
+    ENDS_ALLOWED: ClassVar[bool] = True
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.bounded or self.dist not in (None, "uniform", "loguniform"):
+            raise BadInput(f"bounds {self.name}: needs a range, low and high (and log = true)")
+
+    @classmethod
+    def of(cls, name: str, value) -> Bound:
+        """A bound from an :class:`Uncertain` range or a ``(low, high)`` pair."""
+        if isinstance(value, Uncertain):
+            return (
+                value if isinstance(value, cls) else cls(name, value.low, value.high, log=value.log)
+            )
+        try:
+            lo, hi = (float(b) for b in value)
+        except (TypeError, ValueError):
+            raise BadInput(f"bounds {name} = {value!r}: must be [low, high]") from None
+        if not lo < hi:
+            raise BadInput(f"bounds {name} = [{lo:g}, {hi:g}]: must have low < high")
+        return cls(name, lo, hi)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +65,7 @@ class _Map:
     low: float  # -inf when unbounded below
     high: float  # inf when unbounded above
     above: str | None  # another gain this one must exceed (its current value is the lower end)
+    log: bool = False  # a bounded interval mapped in log(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +93,9 @@ class Parametrization:
             if m.above is not None and math.isfinite(m.low):
                 low = jnp.maximum(low, m.low)
             th = theta[j]
-            if math.isfinite(m.high):
+            if math.isfinite(m.high) and m.log:
+                out[m.name] = low * (m.high / low) ** _sigmoid(th)
+            elif math.isfinite(m.high):
                 out[m.name] = low + (m.high - low) * _sigmoid(th)
             elif m.above is not None or math.isfinite(m.low):
                 out[m.name] = low + jnp.exp(th)
@@ -85,7 +119,10 @@ class Parametrization:
             if m.above is not None and math.isfinite(m.low):
                 low = max(low, m.low)
             if math.isfinite(m.high):
-                u = (v - low) / (m.high - low)
+                if m.log:
+                    u = math.log(v / low) / math.log(m.high / low) if v > 0 else -1.0
+                else:
+                    u = (v - low) / (m.high - low)
                 if not 0 < u < 1:
                     raise BadInput(
                         f"{m.name} = {v:g}: the start must lie inside ({low:g}, {m.high:g})"
@@ -134,7 +171,8 @@ def make_parametrization(
         controller: a registered controller.
         free: dotted gain names to tune (default: every gain of the controller).
         start: starting values of some gains (default Table 2 for the rest).
-        bounds: optional ``{name: (low, high)}``, inside the declared ranges.
+        bounds: optional ``{name: Bound}`` (an :class:`~ipcjax.uncertain.Uncertain` range,
+            linear or log) or ``{name: (low, high)}``, inside the declared ranges.
     """
     cls = entry(controller).gains
     specs = param_specs(cls)
@@ -150,7 +188,7 @@ def make_parametrization(
             )
     if len(set(free)) != len(free):
         raise BadInput(f"free = {list(free)}: each gain may appear once")
-    bounds = dict(bounds or {})
+    bounds = {n: Bound.of(n, b) for n, b in dict(bounds or {}).items()}
     for n in bounds:
         if n not in free:
             raise BadInput(f"bounds {n}: only free gains take bounds (free: {', '.join(free)})")
@@ -163,11 +201,9 @@ def make_parametrization(
     for n in free:
         field = n[len("gains.") :]
         r = specs[field].range
-        low, high = r.low, r.high
+        low, high, log = r.low, r.high, False
         if n in bounds:
-            lo, hi = (float(b) for b in bounds[n])
-            if not lo < hi:
-                raise BadInput(f"bounds {n} = [{lo:g}, {hi:g}]: must have low < high")
+            lo, hi, log = bounds[n].low, bounds[n].high, bounds[n].log
             if not (r.contains(lo) or lo == r.low) or not (r.contains(hi) or hi == r.high):
                 raise BadInput(
                     f"bounds {n} = [{lo:g}, {hi:g}]: must lie in the declared range "
@@ -175,7 +211,7 @@ def make_parametrization(
                 )
             low, high = max(low, lo), min(high, hi)
         other = above.get(field)
-        maps.append(_Map(n, low, high, f"gains.{other}" if other else None))
+        maps.append(_Map(n, low, high, f"gains.{other}" if other else None, log))
     p = Parametrization(controller, free, values, tuple(maps))
     p.theta()  # raises if the start is not strictly inside its map's range
     return p

@@ -64,7 +64,7 @@ def run_tuning(
     out = Path(out)
     start_label = "start" if cfg.start else "Table 2"
     par = make_parametrization(cfg.controller, cfg.free, cfg.start, cfg.bounds)
-    train = training_set(cfg.train, cfg.controller)
+    train = training_set(cfg.train, cfg.spec)
     obj = Objective(train, par, cfg.weights, cfg.objective, cfg.cvar_level)
     theta0 = par.theta()
     out.mkdir(parents=True, exist_ok=True)  # only once everything above has been checked

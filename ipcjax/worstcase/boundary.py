@@ -66,7 +66,7 @@ def _bisect(fails_at, lo, hi, log, tolerance, active):
 
 
 def critical_values(
-    controller: str,
+    controller: str | ControllerSpec,
     name: str,
     low: float,
     high: float,
@@ -83,7 +83,7 @@ def critical_values(
     ``high`` (``direction="up"``) or ``low`` (``"down"``), where failure starts.
 
     Args:
-        controller: the controller.
+        controller: the controller (a name, or a spec with its options).
         name: the parameter (any name of :mod:`ipcjax.space`).
         low, high: the range.
         start: the safe end the walk starts from (default: the parameter's nominal value,
@@ -110,8 +110,8 @@ def critical_values(
         raise BadInput(f"direction = {direction!r}: must be up or down")
     log = space.info(name).log_scale if log is None else log  # declared with the name
     Input(name, low, high, log=log)  # checks that a log range has low > 0
-    spec = ControllerSpec(controller)
-    design = _base(base, controller)
+    spec = ControllerSpec.of(controller)
+    design = _base(base, spec.name)
     if start is None:
         start = float(np.clip(space.info(name, spec).default, low, high))
     if not low <= start <= high:
@@ -145,7 +145,7 @@ def critical_values(
     critical = np.where(active, _mid(ok, bad, log), np.where(first == 0, start, np.nan))
     return pd.DataFrame(
         {
-            "controller": controller,
+            "controller": spec.label,
             "param": name,
             "direction": direction,
             "seed": seed_ids,
@@ -186,7 +186,7 @@ def summarize_critical(df: pd.DataFrame) -> dict:
 
 
 def boundary_curve(
-    controller: str,
+    controller: str | ControllerSpec,
     x: Input,
     y: Input,
     *,
@@ -207,8 +207,8 @@ def boundary_curve(
         One row per ray: ``angle``, the boundary point (``x.name``, ``y.name``), the
         bracket in unit-square distance (``t_lower``, ``t_upper``) and ``status``.
     """
-    spec = ControllerSpec(controller)
-    design = _base(base, controller)
+    spec = ControllerSpec.of(controller)
+    design = _base(base, spec.name)
     sx = 0.0 if safe is None else _unit(x, safe[0])
     sy = 0.0 if safe is None else _unit(y, safe[1])
     if safe is None or (sx == 0.0 and sy == 0.0):
@@ -248,7 +248,7 @@ def boundary_curve(
     bx, by = point(t)
     return pd.DataFrame(
         {
-            "controller": controller,
+            "controller": spec.label,
             "angle": angles,
             x.name: bx,
             y.name: by,

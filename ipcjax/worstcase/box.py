@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -30,7 +29,8 @@ from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
-from ipcjax.uncertain import Uncertain
+from ipcjax.sweep.design import flatten_tables
+from ipcjax.uncertain import Uncertain, from_table
 
 __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
 
@@ -116,42 +116,18 @@ def box_from_dict(raw: dict, where: str = "box") -> Box:
     """A box from parsed TOML: one ``{low, high[, log]}`` table per name."""
     if not isinstance(raw, dict) or not raw:
         raise BadInput(f"{where}: empty; give one [NAME] table with low and high per parameter")
+
+    def is_leaf(v):  # a parameter's table, or a value where a table belongs
+        return not isinstance(v, dict) or bool({"low", "high"} & set(v))
+
     dims = []
-
-    def visit(table, prefix):
-        for key, spec in table.items():
-            name = prefix + key
-            if not isinstance(spec, dict):
-                raise BadInput(f"{where} {name} = {spec!r}: must be a table with low and high")
-            if {"low", "high"} & set(spec):
-                bad = set(spec) - {"low", "high", "log"}
-                if bad:
-                    raise BadInput(
-                        f"{where} {name}: unknown key {sorted(bad)[0]!r}: allowed are low, "
-                        "high, log"
-                    )
-                lo, hi = spec.get("low"), spec.get("high")
-                for end, v in (("low", lo), ("high", hi)):
-                    if isinstance(v, bool) or not isinstance(v, int | float):
-                        raise BadInput(f"{where} {name}: {end} = {v!r}: must be a number")
-                if not (math.isfinite(lo) and math.isfinite(hi)) or not hi > lo:
-                    raise BadInput(
-                        f"{where} {name}: [{lo:g}, {hi:g}] is empty or inverted: high must be "
-                        "> low, both finite"
-                    )
-                log = spec.get("log", False)
-                if not isinstance(log, bool):
-                    raise BadInput(f"{where} {name}: log = {log!r}: must be true or false")
-                try:
-                    dims.append(Input(name, float(lo), float(hi), log=log))
-                except ValueError as exc:  # an unknown name, a range outside the allowed
-                    raise BadInput(f"{where}: {exc}") from None
-            elif spec:
-                visit(spec, name + ".")
-            else:
-                raise BadInput(f"{where} {name}: an empty table; needs low and high")
-
-    visit(raw, "")
+    for name, spec in flatten_tables(raw, is_leaf, where).items():
+        if not isinstance(spec, dict):
+            raise BadInput(f"{where} {name} = {spec!r}: must be a table with low and high")
+        if not {"low", "high"} <= set(spec):
+            missing = sorted({"low", "high"} - set(spec))[0]
+            raise BadInput(f"{where} {name}: needs {missing} (a table with low and high)")
+        dims.append(from_table(name, spec, where, keys=("low", "high", "log"), cls=Input))
     try:
         return Box(tuple(dims))
     except ValueError as exc:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ipcjax.control.registry import ControllerSpec
 from ipcjax.figures import save_figure
 from ipcjax.figures.worstcase import boundary_figure, search_figure
 from ipcjax.sensitivity.inputs import Input
@@ -38,7 +39,7 @@ DEFAULT_RANGES = {
 
 
 def compare_searches(
-    controller: str,
+    controller: str | ControllerSpec,
     box: Box,
     *,
     starts: int = 16,
@@ -57,6 +58,7 @@ def compare_searches(
         whether it failed, distinct failing points, rollouts to the first failure, wall
         time), and ``{(method, seed): SearchOutcome}``.
     """
+    label = ControllerSpec.of(controller).label  # the name, and any option not its default
     rows, outcomes = [], {}
     for s in seeds:
         g = gradient_search(
@@ -86,7 +88,7 @@ def compare_searches(
             ratio = per_grad / (m.seconds / m.rollouts) if compare else np.nan
             rows.append(
                 {
-                    "controller": controller,
+                    "controller": label,
                     "method": o.method,
                     "search_seed": s,
                     "rollouts": o.rollouts,
@@ -101,7 +103,7 @@ def compare_searches(
                 }
             )
         log(
-            f"  {controller} seed {s}: gradient worst {g.worst.confirmed_severity:.4g}"
+            f"  {label} seed {s}: gradient worst {g.worst.confirmed_severity:.4g}"
             f"{' (failed)' if g.worst.failed else ''}, {g.failing_distinct} failing points"
             + (
                 f"; Monte Carlo worst {m.worst.confirmed_severity:.4g}"
@@ -152,7 +154,7 @@ def write_worst_case(controller, box, comparison, outcomes, kind, out: str | Pat
 
 
 def run_boundary(
-    controller: str,
+    controller: str | ControllerSpec,
     x: Input,
     y: Input | None = None,
     *,
@@ -196,11 +198,11 @@ def run_boundary(
         out.mkdir(parents=True, exist_ok=True)
         curve.to_csv(out / "boundary.csv", index=False)
         grid_df.to_csv(out / "grid.csv", index=False)
-        fig = boundary_figure(grid_df, curve, x.name, y.name, controller)
+        fig = boundary_figure(grid_df, curve, x.name, y.name, ControllerSpec.of(controller).label)
         save_figure(fig, out / f"boundary_{x.name}_{y.name}.png")
         plt.close(fig)
     return {
-        "controller": controller,
+        "controller": ControllerSpec.of(controller).label,
         "param": x.name,
         "param2": y.name,
         "tolerance": tolerance,

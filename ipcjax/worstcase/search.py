@@ -222,7 +222,7 @@ def _design(base: SweepDesign | None, controller: str, sharpness: float) -> Swee
 
 
 def gradient_search(
-    controller: str,
+    controller: str | ControllerSpec,
     box: Box,
     *,
     starts: int = 16,
@@ -238,7 +238,7 @@ def gradient_search(
     """Adam ascent of ``kind`` from ``starts`` Latin-hypercube points, ``steps`` steps.
 
     Args:
-        controller: the controller under test.
+        controller: the controller under test (a name, or a spec with its options).
         box: where to search.
         starts, steps: the batch of starts and the iteration budget.
         learning_rate: Adam's step in the unconstrained (logit) coordinates: 1.0 crosses
@@ -252,9 +252,9 @@ def gradient_search(
         sharpness: ``surrogate.beta_theta`` of the soft maximum, unless ``base`` sets it.
     """
     lookup(kind)  # an unknown severity: the known ones listed
-    spec = ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     box.check(spec)
-    design = _design(base, controller, sharpness)
+    design = _design(base, spec.name, sharpness)
     T = design.T
     config = SimConfig(
         controller=spec,
@@ -311,7 +311,7 @@ def gradient_search(
 
 
 def monte_carlo(
-    controller: str,
+    controller: str | ControllerSpec,
     box: Box,
     *,
     rollouts: int,
@@ -349,9 +349,9 @@ def monte_carlo(
 
 def _points_search(method, controller, box, u, kind, base, keep, sharpness) -> SearchOutcome:
     """Run the unit-cube points ``u`` of ``box`` in order (one batch); rank them."""
-    spec = ControllerSpec(controller)
+    spec = ControllerSpec.of(controller)
     box.check(spec)
-    design = _design(base, controller, sharpness)
+    design = _design(base, spec.name, sharpness)
     start = time.perf_counter()
     df = evaluate_points(design, spec, box.from_unit(u)).drop(columns=["seed"])
     seconds = time.perf_counter() - start

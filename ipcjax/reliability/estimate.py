@@ -1,0 +1,135 @@
+"""What a reliability method returns: the failure probability, its interval, its cost.
+
+Every method gives an :class:`Estimate`; :meth:`Estimate.to_dict` is the JSON of
+``ipcjax reliability --json`` (``p_failure``, ``ci``, ``rollouts``, ``method``, and for
+FORM and SORM ``beta`` and ``design_point``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["Estimate", "DesignPoint", "clopper_pearson", "LEVEL"]
+
+LEVEL = 0.95  # every interval is a 95 % one
+
+
+def clopper_pearson(k: int, n: int, level: float = LEVEL) -> tuple[float, float]:
+    """The exact binomial interval of ``k`` failures in ``n`` trials (Clopper and Pearson,
+    1934): it contains the true probability with at least ``level`` probability."""
+    a = 1 - level
+    low = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
+    high = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
+    return low, high
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignPoint:
+    """A most probable failure point: the point of the failure boundary nearest the
+    origin of standard-normal space along its direction (a local minimum of ``|u|``).
+
+    Attributes:
+        u: its standard-normal coordinates.
+        x: the same point in the inputs' own values.
+        beta: its distance from the origin (negative when the origin itself fails).
+        bracket: ``(beta_low, beta_high)``, the bisection's bracket of ``beta``.
+        converged: whether the direction stopped changing within the tolerance.
+    """
+
+    u: tuple[float, ...]
+    x: dict
+    beta: float
+    bracket: tuple[float, float]
+    converged: bool
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """The unit direction ``u / |u|``; ``alpha_i^2`` are the importance factors."""
+        u = np.asarray(self.u)
+        return u / np.linalg.norm(u)
+
+    def to_dict(self, names) -> dict:
+        alpha = self.alpha
+        return {
+            "beta": self.beta,
+            "beta_bracket": list(self.bracket),
+            "p_form": float(stats.norm.sf(self.beta)),
+            "u": dict(zip(names, map(float, self.u), strict=True)),
+            "x": {k: float(v) for k, v in self.x.items()},
+            "importance": dict(zip(names, map(float, alpha**2), strict=True)),
+            "alpha": dict(zip(names, map(float, alpha), strict=True)),
+            "converged": self.converged,
+        }
+
+
+def _clean(v):
+    """JSON-safe: NaN and inf become None, numpy numbers plain floats."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.bool_ | bool):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    return v
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A failure probability and how it was obtained.
+
+    Attributes:
+        method: ``mc``, ``form``, ``sorm``, ``is`` or ``subset``.
+        p_failure: the estimate.
+        ci: a 95 % interval ``(low, high)``: exact binomial for Monte Carlo, from the
+            estimator's standard error for importance sampling, from its coefficient of
+            variation for subset simulation; for FORM and SORM only the bracket the
+            bisection left on ``beta`` (their approximation error is not in it).
+        rollouts: rollouts run, every kind counted (``cost`` splits them).
+        cov: coefficient of variation of the estimate (sampling methods).
+        beta: the reliability index ``-Phi^-1(p)`` of FORM / SORM's design point.
+        design_points: FORM's design points, most probable first.
+        history: ``(rollouts, p, low, high)`` as the estimate went on.
+        cost: ``{"rollouts", "forward", "with_gradient", "with_hessian"}``.
+        note: what a reader must know (no failure seen, an approximation that broke).
+        details: method-specific numbers (curvatures, levels, acceptance rates).
+    """
+
+    method: str
+    p_failure: float
+    ci: tuple[float, float]
+    rollouts: int
+    cov: float | None = None
+    beta: float | None = None
+    design_points: tuple[DesignPoint, ...] = ()
+    history: tuple[tuple[int, float, float, float], ...] = ()
+    cost: dict = dataclasses.field(default_factory=dict)
+    note: str = ""
+    details: dict = dataclasses.field(default_factory=dict)
+
+    def to_dict(self, names=()) -> dict:
+        d = {
+            "method": self.method,
+            "p_failure": self.p_failure,
+            "ci": list(self.ci),
+            "rollouts": self.rollouts,
+            "cov": self.cov,
+            "cost": self.cost,
+            "note": self.note,
+        }
+        if self.beta is not None:
+            d["beta"] = self.beta
+        if self.design_points:
+            points = [p.to_dict(names) for p in self.design_points]
+            d["design_point"] = points[0]
+            d["design_points"] = points
+        d["details"] = self.details
+        d["history"] = [list(h) for h in self.history]
+        return _clean(d)

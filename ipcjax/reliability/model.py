@@ -1,0 +1,289 @@
+"""An uncertainty model: random inputs with distributions, fixed settings beside them, and
+the limit state whose negative side is failure.
+
+A model file (TOML) has the keys of a sweep design for one controller (``controller``,
+``scenario``, ``T``, ``dt``, ``[set]``, ``[options]``, ``gains``, ``plugins``, ``dtype``),
+the ELM ``seed`` (the limit state is a deterministic function of the inputs, so one seed
+is fixed; run another seed as another model), the ``limit`` and one ``[inputs.NAME]``
+table per random input, each a distribution of :class:`~ipcjax.uncertain.Uncertain`::
+
+    controller = "hntsm"
+    scenario = "nominal"
+    T = 10.0
+    limit = "failure"          # or a metric threshold: "rms_theta > 0.02"
+    [inputs.mass_scale]
+    dist = "lognormal"         # log(mass_scale) ~ Normal(mu, sigma)
+    mu = 0.0
+    sigma = 0.3
+    [inputs.shock_amplitude]
+    dist = "normal"
+    mu = 0.0
+    sigma = 2.0
+
+The inputs are independent (no copula yet); the reliability methods work in the standard-
+normal coordinates ``u`` of :meth:`~ipcjax.uncertain.Uncertain.from_normal`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from pathlib import Path
+from typing import ClassVar
+
+from ipcjax import space
+from ipcjax._toml import read_toml
+from ipcjax.errors import BadInput
+from ipcjax.sim import metrics as metrics_lib
+from ipcjax.sweep.design import SweepDesign, design_from_dict, flatten_tables
+from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table
+
+__all__ = ["RandomInput", "Limit", "ReliabilityModel", "load_model", "model_from_dict"]
+
+_LIMIT = re.compile(r"^\s*([A-Za-z_][\w.]*)\s*([<>])\s*(\S+)\s*$")
+
+
+class RandomInput(Uncertain):
+    """An uncertain input with a distribution (messages call it a random input)."""
+
+    ROLE: ClassVar[str] = "random input"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.dist is None:
+            raise BadInput(
+                f"random input {self.name}: needs dist = one of uniform, loguniform, normal, "
+                "lognormal, truncnormal (a bare range or a set of values has no probability)"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class Limit:
+    """Where a rollout fails: ``"failure"`` (the simulator's flag, SPEC §2), or a metric
+    beyond a threshold (``"rms_theta > 0.02"``: failure when the metric exceeds 0.02; a
+    rollout that fails in the simulator's sense counts as a failure too).
+
+    The limit state ``g`` is negative exactly on failures, and informative away from them:
+
+    - on a rollout that did not fail, ``g = min(theta_fail - softmax|theta|,
+      x_fail - max|x - x_ref|)``: the failure angle minus the soft maximum of
+      ``|theta|`` (``soft_max_abs_theta``). It is positive, because the soft maximum is a
+      lower bound of the maximum, which stays below ``theta_fail``; and it varies with
+      the whole trajectory, whereas the exact maximum of a rollout that does not fail is
+      most often its initial angle (``theta_fail - max|theta| = 0.95`` for every safe
+      mass of HNTSM: no guidance for subset simulation's levels or FORM's gradient);
+    - on a rollout that failed, ``g = min(theta_fail - max|theta|, x_fail -
+      max|x - x_ref|)`` over the samples, the failing sample included, which is negative
+      (``-inf`` for a non-finite state).
+
+    So ``g < 0`` if and only if the flag is set (tested on every rollout of the tests);
+    ``g`` is smooth on each side and jumps at the failure boundary, where FORM measures
+    distances by bisection of the flag, not of ``g``. With a metric threshold, ``g`` is
+    ``min(c - metric, ...)`` (``metric > c``) or ``min(metric - c, ...)`` (``metric <
+    c``) on the rollouts that did not fail.
+    """
+
+    metric: str | None = None  # None: the failure flag alone
+    above: bool = True  # failure when the metric is above the threshold
+    threshold: float = 0.0
+
+    @classmethod
+    def parse(cls, text) -> Limit:
+        if not isinstance(text, str):
+            raise BadInput(f'limit = {text!r}: must be "failure" or "METRIC > VALUE"')
+        if text.strip() == "failure":
+            return cls()
+        match = _LIMIT.match(text)
+        if not match:
+            raise BadInput(
+                f'limit = {text!r}: must be "failure" or "METRIC > VALUE" / "METRIC < VALUE", '
+                'e.g. "rms_theta > 0.02"'
+            )
+        name, op, value = match.groups()
+        if name not in metrics_lib.metric_names():
+            raise BadInput(
+                f"limit = {text!r}: unknown metric {name!r}; metrics: "
+                f"{', '.join(metrics_lib.metric_names())} (ipcjax metrics)"
+            )
+        metric = metrics_lib.metric(name)
+        if metric.kind != "float":
+            raise BadInput(f"limit = {text!r}: {name} is a {metric.kind}, not a number to bound")
+        try:
+            threshold = float(value)
+        except ValueError:
+            raise BadInput(f"limit = {text!r}: {value!r} is not a number") from None
+        if not math.isfinite(threshold):
+            raise BadInput(f"limit = {text!r}: the threshold must be finite")
+        return cls(name, op == ">", threshold)
+
+    @property
+    def text(self) -> str:
+        if self.metric is None:
+            return "failure"
+        return f"{self.metric} {'>' if self.above else '<'} {self.threshold:g}"
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        """The metrics ``g`` reads."""
+        extra = () if self.metric is None else (self.metric,)
+        return ("soft_max_abs_theta", "max_abs_theta", "max_abs_x", "failed") + extra
+
+    @property
+    def smooth(self) -> bool:
+        """Whether a gradient of ``g`` means something (FORM, SORM, importance sampling)."""
+        return self.metric is None or self.metric in metrics_lib.smooth_names()
+
+    def margin(self, m, theta_fail, x_fail, xp):
+        """``g`` from metrics ``m`` (a mapping of arrays), in the array namespace ``xp``."""
+        position = x_fail - m["max_abs_x"]
+        safe = xp.minimum(theta_fail - m["soft_max_abs_theta"], position)
+        if self.metric is not None:
+            v = m[self.metric]
+            safe = xp.minimum(safe, self.threshold - v if self.above else v - self.threshold)
+        exact = xp.minimum(theta_fail - m["max_abs_theta"], position)
+        # a non-finite state fails with no usable maximum: as far from safe as it gets
+        failed = xp.where(exact < 0, exact, -xp.inf)
+        return xp.where(m["failed"], failed, safe)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReliabilityModel:
+    """Random inputs, the fixed settings of the rollouts, and the limit state.
+
+    Attributes:
+        inputs: the random inputs (independent), each a :class:`RandomInput`.
+        design: the fixed settings: a one-controller :class:`SweepDesign` without axes
+            (scenario, horizon, ``dt``, fixed values, gains, options, ``dtype``); its
+            ``first_seed`` is the ELM seed.
+        limit: the :class:`Limit`.
+    """
+
+    inputs: tuple[RandomInput, ...]
+    design: SweepDesign
+    limit: Limit = Limit()
+
+    def __post_init__(self):
+        object.__setattr__(self, "inputs", tuple(self.inputs))
+        if not self.inputs:
+            raise BadInput("inputs: name at least one random input ([inputs.NAME] with dist)")
+        names = [i.name for i in self.inputs]
+        if len(set(names)) != len(names):
+            raise BadInput(f"inputs {names}: each name may appear once")
+        if len(self.design.structures()) != 1:
+            raise BadInput(
+                "a reliability model is for one controller structure: give one controller "
+                "and one value per option"
+            )
+        if self.design.axes:
+            raise BadInput("a reliability model has random inputs, not sweep axes")
+        spec = self.structure
+        for inp in self.inputs:
+            space.info(inp.name, spec)  # a name this controller does not have fails here
+
+    @property
+    def structure(self):
+        return self.design.structures()[0]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(i.name for i in self.inputs)
+
+    @property
+    def dim(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def seed(self) -> int:
+        return self.design.first_seed
+
+    def describe(self) -> dict:
+        """The model as a record (a result's JSON, a study's manifest)."""
+        d = self.design
+        return {
+            "controller": self.structure.name,
+            "options": dict(self.structure.options),
+            "scenario": d.scenario,
+            "T": d.T,
+            "dt": d.dt,
+            "seed": d.first_seed,
+            "set": dict(d.values),
+            "limit": self.limit.text,
+            "inputs": {
+                i.name: {
+                    k: v
+                    for k, v in i.as_dict().items()
+                    if k != "name" and v is not None and v is not False
+                }
+                for i in self.inputs
+            },
+        }
+
+
+_MODEL_KEYS = {
+    "controller",
+    "scenario",
+    "T",
+    "dt",
+    "set",
+    "gains",
+    "options",
+    "plugins",
+    "dtype",
+    "seed",
+    "limit",
+    "inputs",
+    "allow_implausible",
+}
+
+
+def model_from_dict(raw: dict, base: Path | None = None, where: str = "model") -> ReliabilityModel:
+    """A model from a parsed TOML mapping (module docstring); ``base`` is the folder that
+    relative gains-file and plugin paths start from."""
+    if not isinstance(raw, dict):
+        raise BadInput(f"{where}: must be a table")
+    unknown = set(raw) - _MODEL_KEYS
+    if unknown:
+        raise BadInput(
+            f"{where}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
+            f"{', '.join(sorted(_MODEL_KEYS))}"
+        )
+    controller = raw.get("controller")
+    if not isinstance(controller, str):
+        raise BadInput(f'{where}: name the controller (controller = "...")')
+    seed = raw.get("seed", 0)
+    design_raw = {
+        k: v for k, v in raw.items() if k not in ("controller", "seed", "limit", "inputs")
+    }
+    design_raw.update(controllers=[controller], seeds=1, first_seed=seed)
+    # the tails of a distribution reach values outside a name's plausible range (a mass
+    # scale of 200 at u = 10 for sigma = 0.5): they are improbable, not impossible
+    design_raw.setdefault("allow_implausible", True)
+    design = design_from_dict(design_raw, base)
+    inputs_raw = raw.get("inputs", {})
+    if not isinstance(inputs_raw, dict):
+        raise BadInput(f"{where}: inputs must be [inputs.NAME] tables")
+    flat = flatten_tables(
+        inputs_raw, lambda v: isinstance(v, dict) and bool(set(v) & set(TABLE_KEYS)), "input"
+    )
+    inputs = [
+        from_table(
+            n, spec, "random input", keys=("dist", "mu", "sigma", "low", "high"), cls=RandomInput
+        )
+        for n, spec in flat.items()
+    ]
+    return ReliabilityModel(
+        inputs=tuple(inputs), design=design, limit=Limit.parse(raw.get("limit", "failure"))
+    )
+
+
+def load_model(path: str | Path) -> ReliabilityModel:
+    """Read and check a model file."""
+    path = Path(path)
+    where = f"model {str(path)!r}"
+    raw = read_toml(path, where)
+    try:
+        return model_from_dict(raw, path.parent, where)
+    except BadInput as exc:
+        text = str(exc)
+        raise BadInput(text if text.startswith(where) else f"{where}: {text}") from None

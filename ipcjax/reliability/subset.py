@@ -1,0 +1,197 @@
+"""Subset simulation (Au and Beck, 2001): a small probability as a product of large ones.
+
+Level 0 is crude Monte Carlo with ``n`` points. Each level then takes the ``p0 n`` points
+with the lowest ``g`` (``p0 = 0.1``), sets the threshold ``b`` halfway between the last one
+taken and the next, and grows a Markov chain of ``1 / p0`` states from each of them,
+conditioned on ``g <= b``: the ``n`` new points are distributed as the inputs given
+``g <= b``. The levels stop when at least ``p0 n`` points fail, and
+
+    ``p = p0^L * (failures at level L) / n``.
+
+The chains use the modified Metropolis algorithm (Au and Beck's component-wise sampler):
+every coordinate proposes ``u_k + spread * N(0, 1)`` and keeps it with probability
+``min(1, phi(candidate) / phi(u_k))``; the moved point is kept if ``g <= b``. Every level's
+chains step together: one batch of rollouts per step.
+
+The coefficient of variation of each level, ``delta_i^2 = (1 - p_i) / (p_i n) (1 +
+gamma_i)`` (Au and Beck's eqs. 28-29), counts the correlation within the chains
+(``gamma_i``); the levels' are added as if fully correlated, ``delta = sum delta_i``, Au
+and Beck's upper bound (:func:`_cov` says why). The interval ``p exp(+-1.96 delta)`` is a
+log-normal one, approximate and on the safe side: subset simulation has no exact
+interval.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from ipcjax.errors import BadInput
+from ipcjax.reliability.estimate import Estimate, clopper_pearson
+from ipcjax.reliability.limit import LimitState
+
+__all__ = ["subset_simulation", "chain_gamma"]
+
+_Z = stats.norm.ppf(0.975)
+
+
+def chain_gamma(indicator: np.ndarray) -> float:
+    """Au and Beck's ``gamma`` (eq. 29) of indicators ``(chains, states)``: how much the
+    correlation along the chains inflates the variance of their mean."""
+    nc, ns = indicator.shape
+    p = indicator.mean()
+    r0 = p * (1 - p)
+    if r0 <= 0 or ns < 2:
+        return 0.0
+    gamma = 0.0
+    n = nc * ns
+    for k in range(1, ns):
+        r = np.sum(indicator[:, : ns - k] * indicator[:, k:]) / (n - k * nc) - p**2
+        gamma += 2 * (1 - k / ns) * r / r0
+    return float(gamma)
+
+
+def _cov(deltas) -> float:
+    """The coefficient of variation of the product of the levels' estimates, their
+    correlation taken as full (Au and Beck's upper bound, ``sum delta_i``): the bound
+    without it (``sqrt(sum delta_i^2)``) covered the exact value in only 72 % of 60 runs
+    of a linear limit state at ``p = 3.2e-5``, where a 95 % interval must (tested)."""
+    return float(sum(deltas))
+
+
+def _interval(p: float, deltas) -> tuple[float, float]:
+    delta = _cov(deltas)
+    return p * math.exp(-_Z * delta), p * math.exp(_Z * delta)
+
+
+def subset_simulation(
+    ls: LimitState,
+    n: int = 2000,
+    p0: float = 0.1,
+    seed: int = 0,
+    max_levels: int = 10,
+    spread: float = 1.0,
+) -> Estimate:
+    """Subset simulation with ``n`` points per level (module docstring).
+
+    Args:
+        ls: the limit state.
+        n: points per level; ``p0 n`` must be a whole number of chains and ``1 / p0`` a
+            whole number of states.
+        p0: the conditional probability of a level.
+        seed: the ``numpy`` generator of every draw.
+        max_levels: levels after level 0 before giving up (``p`` below ``p0^max_levels``
+            is then reported as an upper estimate).
+        spread: standard deviation of the proposal, per coordinate.
+    """
+    if not (isinstance(n, int) and n >= 10):
+        raise BadInput(f"n = {n!r}: must be an integer >= 10 (points per level)")
+    if not (isinstance(p0, float | int) and 0 < p0 < 1):
+        raise BadInput(f"p0 = {p0!r}: must be in (0, 1)")
+    nc, ns = round(p0 * n), round(1 / p0)
+    if not (math.isclose(nc, p0 * n) and math.isclose(ns, 1 / p0) and nc * ns == n):
+        raise BadInput(
+            f"n = {n}, p0 = {p0:g}: p0 n chains of 1/p0 states must make n (e.g. n = 2000, "
+            "p0 = 0.1)"
+        )
+    if not (isinstance(max_levels, int) and max_levels >= 1):
+        raise BadInput(f"max_levels = {max_levels!r}: must be an integer >= 1")
+    if not (isinstance(spread, float | int) and spread > 0 and math.isfinite(spread)):
+        raise BadInput(f"spread = {spread!r}: must be a finite number > 0")
+    start = ls.cost
+    rng = np.random.default_rng(seed)
+    d = ls.dim
+    u = rng.standard_normal((n, d))
+    g, failed = ls.values(u)
+    chains_failed = failed.reshape(1, n)  # level 0: independent samples, gamma = 0
+    levels, history = [], []
+    p_level_product, deltas = 1.0, []
+    level = 0
+    while True:
+        n_failed = int(np.sum(failed))
+        gamma = 0.0 if level == 0 else chain_gamma(chains_failed)
+        if n_failed >= nc or level == max_levels:
+            p_last = n_failed / n
+            break
+        order = np.argsort(g, kind="stable")
+        b = 0.5 * (g[order[nc - 1]] + g[order[nc]])
+        if not b > 0:  # ties at the failure boundary: the failures are enough
+            p_last = n_failed / n
+            break
+        # this level's conditional probability is p0 by construction; its variance counts
+        # the chains that made its points
+        below = (g <= b).reshape(chains_failed.shape)
+        gamma_b = 0.0 if level == 0 else chain_gamma(below)
+        deltas.append(math.sqrt((1 - p0) / (n * p0) * (1 + gamma_b)))
+        p_level_product *= p0
+        history.append(
+            (ls.spent(start)["rollouts"], p_level_product, *_interval(p_level_product, deltas))
+        )
+        seeds, g_seeds = u[order[:nc]], g[order[:nc]]
+        u_c = np.empty((nc, ns, d))
+        g_c = np.empty((nc, ns))
+        f_c = np.empty((nc, ns), bool)
+        u_c[:, 0], g_c[:, 0], f_c[:, 0] = seeds, g_seeds, failed[order[:nc]]
+        state, g_state, f_state = seeds.copy(), g_seeds.copy(), failed[order[:nc]].copy()
+        accepted = proposed = 0
+        for k in range(1, ns):
+            cand = state + spread * rng.standard_normal((nc, d))
+            keep = rng.random((nc, d)) < np.exp(-0.5 * (cand**2 - state**2))
+            xi = np.where(keep, cand, state)
+            moved = np.flatnonzero(keep.any(axis=1))
+            if len(moved):
+                g_new, f_new = ls.values(xi[moved])
+                ok = g_new <= b
+                rows = moved[ok]
+                state[rows], g_state[rows], f_state[rows] = xi[rows], g_new[ok], f_new[ok]
+                accepted += int(ok.sum())
+                proposed += len(moved)
+            u_c[:, k], g_c[:, k], f_c[:, k] = state, g_state, f_state
+        levels.append(
+            {
+                "threshold": float(b),
+                "acceptance": accepted / proposed if proposed else 0.0,
+                "gamma_threshold": gamma_b,
+            }
+        )
+        u, g, failed = u_c.reshape(n, d), g_c.reshape(n), f_c.reshape(n)
+        chains_failed = f_c
+        level += 1
+    p = p_level_product * p_last
+    note = ""
+    if p_last > 0:
+        deltas.append(math.sqrt((1 - p_last) / (n * p_last) * (1 + gamma)))
+        low, high = _interval(p, deltas)
+        cov = _cov(deltas)
+    else:
+        low, high = 0.0, p_level_product * clopper_pearson(0, n)[1]
+        cov = None
+        note = (
+            f"no failure after {level} levels: p below about {high:.2g} (p0^L times the "
+            "binomial 95 % bound of the last level; approximate)"
+        )
+    if level == max_levels and p_last > 0 and n_failed < nc:
+        note = f"stopped at max_levels = {max_levels} with {n_failed} failures in the last level"
+    history.append((ls.spent(start)["rollouts"], p, low, high))
+    return Estimate(
+        method="subset",
+        p_failure=float(p),
+        ci=(float(low), float(high)),
+        rollouts=ls.spent(start)["rollouts"],
+        cov=cov,
+        history=tuple(history),
+        cost=ls.spent(start),
+        note=note,
+        details={
+            "levels": level,
+            "n_per_level": n,
+            "p0": p0,
+            "failures_last_level": n_failed,
+            "gamma_last_level": gamma,
+            "cov_uncorrelated": float(math.sqrt(sum(x * x for x in deltas))),
+            "thresholds": [lv["threshold"] for lv in levels],
+            "acceptance": [lv["acceptance"] for lv in levels],
+        },
+    )
