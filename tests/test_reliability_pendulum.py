@@ -12,11 +12,11 @@ import functools
 
 import numpy as np
 import pytest
+from inprocess import cli_here
 from scipy import stats
 
 from ipcjax import reliability as rel
 from ipcjax.worstcase.boundary import critical_values
-from tests.inprocess import cli_here
 
 SIGMA_RARE, SIGMA_COMMON = 0.25, 0.4
 

@@ -246,8 +246,9 @@ def test_the_corner_baseline_runs_every_corner_first_at_equal_cost():
 
 
 def test_a_controller_s_options_reach_the_boundary_search_and_the_command_line(tmp_path):
+    from inprocess import cli_here
+
     from ipcjax.control.registry import ControllerSpec
-    from tests.inprocess import cli_here
 
     base = SweepDesign(T=3.0, seeds=1)
     sat = critical_values("hntsm", "mass_scale", 1.0, 6.0, base=base).iloc[0]
