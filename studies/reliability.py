@@ -15,12 +15,14 @@ For each controller: crude Monte Carlo (the baseline, exact binomial interval), 
 SORM (design points by gradient steps, multistart), importance sampling around FORM's
 design points (FORM's rollouts counted in its cost) and subset simulation (p0 = 0.1).
 Writes ``OUT/summary.csv``, ``OUT/summary.md``, ``OUT/estimates.json``,
-``OUT/design_points.png`` and ``OUT/convergence.png``. About 6 minutes on 2 cores.
+``OUT/design_points.png`` and ``OUT/convergence.png``; the tables after every controller
+(an interruption loses at most the one in flight). About 6 minutes on 2 cores.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -38,6 +40,7 @@ from ipcjax.control import CONTROLLERS  # noqa: E402
 from ipcjax.figures import save_figure  # noqa: E402
 from ipcjax.figures.reliability import convergence_figure, design_point_figure  # noqa: E402
 from ipcjax.reliability.mc import rollouts_needed  # noqa: E402
+from ipcjax.sweep.store import write_text  # noqa: E402
 
 INPUTS = {
     "mass_scale": {"dist": "lognormal", "mu": 0.0, "sigma": 0.3},
@@ -131,6 +134,28 @@ def summary_markdown(table: pd.DataFrame, seconds: float, clashes: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _write_tables(out: Path, rows, records, seconds, first, complete: bool) -> None:
+    """summary.csv, summary.md and estimates.json of the controllers finished so far,
+    each written atomically."""
+    table = pd.DataFrame(rows)
+    text = summary_markdown(
+        table, seconds, {c: r["disagreeing_intervals"] for c, r in records.items()}
+    )
+    if not complete:
+        text += f"\nIncomplete: {len(records)} controller(s) so far.\n"
+    manifest = {
+        "model": model(first).describe() | {"controller": "each"},
+        "estimates": records,
+        "seconds": seconds,
+        "complete": complete,
+    }
+    tmp = out / ".summary.csv.tmp"
+    table.to_csv(tmp, index=False)
+    os.replace(tmp, out / "summary.csv")
+    write_text(out / "summary.md", text)
+    write_text(out / "estimates.json", json.dumps(manifest, indent=1))
+
+
 def main(argv=None) -> int:
     ap = Parser(prog="python studies/reliability.py", description=first_paragraph(__doc__))
     ap.add_argument("--n-mc", type=positive_int, default=10_000, help="crude MC rollouts")
@@ -173,20 +198,10 @@ def main(argv=None) -> int:
         records[c]["disagreeing_intervals"] = clash
         line = ", ".join(f"{m} {_fmt(e.p_failure)}" for m, e in by_method.items())
         print(f"{c}: {line}  ({time.perf_counter() - t:.0f} s)", flush=True)
-    table = pd.DataFrame(rows)
+        # after every controller: an interruption loses at most the one in flight
+        done = len(records) == len(controllers)
+        _write_tables(out, rows, records, time.perf_counter() - t0, controllers[0], done)
     seconds = time.perf_counter() - t0
-    table.to_csv(out / "summary.csv", index=False)
-    (out / "summary.md").write_text(
-        summary_markdown(
-            table, seconds, {c: r["disagreeing_intervals"] for c, r in records.items()}
-        )
-    )
-    manifest = {
-        "model": model(controllers[0]).describe() | {"controller": "each"},
-        "estimates": records,
-        "seconds": seconds,
-    }
-    (out / "estimates.json").write_text(json.dumps(manifest, indent=1))
     names = tuple(INPUTS)
     fig = design_point_figure({c: r["sorm"] for c, r in results.items()}, names, UNITS)
     save_figure(fig, out / "design_points.png")
@@ -201,5 +216,16 @@ def main(argv=None) -> int:
     return 0
 
 
+def _main(argv=None) -> int:
+    """``main``, with Ctrl-C and SIGTERM ending it in one line (what is written stays)."""
+    from ipcjax.sweep.interrupt import report_and_exit, terminate_like_ctrl_c
+
+    terminate_like_ctrl_c()
+    try:
+        return main(argv)
+    except KeyboardInterrupt as exc:  # SIGTERM too (terminate_like_ctrl_c)
+        return report_and_exit(exc, "reliability")
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(_main())

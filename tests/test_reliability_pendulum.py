@@ -209,3 +209,49 @@ def test_the_study_runs_small_and_writes_what_it_says(tmp_path):
         timeout=300,
     )
     assert bad.returncode == 2 and "nope" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_reliability_run_within_seconds():
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    model = Path(__file__).parents[1] / "examples" / "reliability_paper.toml"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "ipcjax", "reliability", str(model), "--method", "subset"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(15)  # compiled and running its chains
+    sent = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and time.monotonic() - sent < 10
+    assert err.strip().splitlines() == ["ipcjax: interrupted by SIGTERM"]
+
+
+@pytest.mark.slow
+def test_a_seed_gives_the_same_estimate_on_one_device_or_two(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "m.toml"
+    cfg.write_text(
+        'controller = "hntsm"\n[inputs.mass_scale]\ndist = "lognormal"\nmu = 0.0\nsigma = 0.4\n'
+    )
+    out = {}
+    for devices in ("1", "2"):
+        env = {**os.environ, "IPCJAX_CPU_DEVICES": devices}
+        r = subprocess.run(
+            [sys.executable, "-m", "ipcjax", "reliability", str(cfg), "--method", "subset",
+             "--n", "1000", "--json"],
+            capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        out[devices] = json.loads(r.stdout)
+    for key in ("p_failure", "ci", "rollouts", "details"):
+        assert out["1"][key] == out["2"][key], key

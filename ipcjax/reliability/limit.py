@@ -186,14 +186,15 @@ class PendulumLimitState(LimitState):
         return g, (g < 0) | m["failed"]
 
     def _lanes(self, n: int) -> int:
-        """The given lane width, or the platform's when the batch fills a block on every
-        device, else 128: a subset level's chain steps (a few hundred points) would
+        """The given lane width, or the platform's for batches of at least two of its
+        blocks, else 128: a subset level's chain steps (a few hundred points) would
         otherwise run mostly padding (17.6 s instead of 41.6 s for HNTSM's 7 549 rollouts
-        in docs/reliability.md)."""
+        in docs/reliability.md). The choice depends on the batch alone, never on the
+        number of devices, so a seed gives the same numbers on any of them."""
         if self.lanes is not None:
             return self.lanes
         wide = sweep_lanes(jax.local_devices())
-        return wide if n >= wide * len(jax.local_devices()) else _NARROW
+        return wide if n >= 2 * wide else _NARROW
 
     def _derivatives(self, u, order: int):
         if not self.has_gradient:
