@@ -488,3 +488,27 @@ def test_a_design_without_axes_is_one_point_and_seed_only_points_run():
     assert design_from_dict({"controllers": ["hnftsm"], "T": 0.2}).n_rollouts() == 1
     with pytest.raises(ValueError, match="needs at least one axis"):
         SweepDesign(kind="lhs", n_points=4)
+
+
+def test_the_gradient_mode_computes_the_rows_the_lane_blocks_compute():
+    # every derivative goes through population.metrics_of; its numbers must be the
+    # forward evaluator's, to rounding (the two are compiled differently)
+    import jax.numpy as jnp
+
+    from ipcjax.control.registry import ControllerSpec
+    from ipcjax.sim.params import SimConfig, n_steps_for
+    from ipcjax.sweep.population import base_params, evaluate_points, metrics_of
+
+    base = SweepDesign(seeds=1, T=3.0, controllers=("hntsm",))
+    spec = ControllerSpec("hntsm")
+    masses = np.array([0.5, 1.0, 2.0, 4.0])  # the last one fails
+    rows = evaluate_points(base, spec, pd.DataFrame({"mass_scale": masses}))
+    config = SimConfig(controller=spec, n_steps=n_steps_for(3.0, 1e-3))
+    p0 = jax.tree.map(jnp.asarray, base_params(base, spec))
+    m = jax.jit(jax.vmap(lambda v: metrics_of(config, p0, jax.random.key(0), {"mass_scale": v})))(
+        jnp.asarray(masses)
+    )
+    assert rows.failed.tolist() == np.asarray(m.failed).tolist() == [False, False, False, True]
+    for name in ("rms_theta", "max_abs_theta", "control_energy"):
+        np.testing.assert_allclose(np.asarray(m[name]), rows[name].to_numpy(), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(m.failure_time)[3], rows.failure_time[3], atol=1e-12)

@@ -30,9 +30,8 @@ import pandas as pd
 from ipcjax import space
 from ipcjax.errors import BadInput
 from ipcjax.reliability.model import Limit, ReliabilityModel
-from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sweep.population import base_params, evaluate_points, sweep_lanes
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sweep_lanes
 
 __all__ = ["LimitState", "FunctionLimitState", "PendulumLimitState"]
 
@@ -239,8 +238,8 @@ def _compiled(config: SimConfig, inputs: tuple, limit: Limit, order: int):
 
     def g_of_u(u, params, key):
         values = {inp.name: inp.from_normal(u[i]) for i, inp in enumerate(inputs)}
-        p = space.update(params, values)
-        m = rollout(config, p, key).metrics
+        p = space.update(params, values)  # the limits may be random inputs too
+        m = metrics_of(config, p, key)
         m = {k: m[k] for k in limit.metrics}
         return limit.margin(m, p.limits.theta_fail, p.limits.x_fail, jnp)
 

@@ -26,11 +26,10 @@ import pandas as pd
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
-from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import params_for_rows
+from ipcjax.sweep.population import metrics_of, params_for_rows
 
 __all__ = [
     "metric_jacobians",
@@ -107,8 +106,7 @@ def metric_function(config: SimConfig, names: Sequence[str], metrics: Sequence[s
     check_smooth(metrics)
 
     def f(v, params, key):
-        p = space.update(params, {n: v[i] for i, n in enumerate(names)})
-        m = rollout(config, p, key).metrics
+        m = metrics_of(config, params, key, {n: v[i] for i, n in enumerate(names)})
         return jnp.stack([getattr(m, k) for k in metrics]), m.failed
 
     return f

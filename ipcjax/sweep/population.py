@@ -11,7 +11,14 @@ devices: every device runs the same compiled lane-block program
 - :func:`evaluate`: every rollout of a design, in memory;
 - :func:`evaluate_points`: one rollout per row of a table of points on a base design;
 - :func:`params_for_rows`: the batched parameters of rows (what gradient paths vmap over);
+- :func:`metrics_of`: the gradient mode -- one rollout's metrics as a traceable function of
+  named values, which every derivative (tuning, the worst-case ascent, the sensitivities,
+  the reliability methods) takes through ``jax.vmap`` and ``jax.grad`` / ``jax.jacfwd``;
 - :func:`check_points`: the same checks, computing nothing.
+
+The forward lane blocks and the gradient mode compute the same rollout (SPEC §2), compiled
+differently: a ``while_loop`` that stops when every lane has failed, and a ``lax.scan``
+that autodiff can go through. Their metrics agree to rounding (tests/test_simulate.py).
 """
 
 from __future__ import annotations
@@ -34,12 +41,14 @@ from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.batch import LANES, default_lanes, metrics_in_lanes, pad_to_lanes
+from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
 
 __all__ = [
     "evaluate",
     "evaluate_points",
+    "metrics_of",
     "check_points",
     "params_for_rows",
     "base_params",
@@ -85,6 +94,15 @@ def params_for_rows(
             batch = space.set(batch, axis.name, rows[axis.name].to_numpy(float), labels[axis.name])
     check_initial_state(batch, labels)
     return batch
+
+
+def metrics_of(config: SimConfig, params: SimParams, key: jax.Array, values=None):
+    """One rollout's :class:`~ipcjax.sim.metrics.Metrics`, with the named ``values``
+    (``{"gains.k1": x}``, traced or not) set on ``params`` first: the evaluator's gradient
+    mode. Traceable; ``jax.vmap`` over rows and ``jax.grad`` or ``jax.jacfwd`` over the
+    values go through it (it runs :func:`ipcjax.sim.loop.rollout`, not the lane blocks)."""
+    p = space.update(params, values) if values else params
+    return rollout(config, p, key).metrics
 
 
 def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:

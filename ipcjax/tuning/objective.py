@@ -31,11 +31,10 @@ import numpy as np
 
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
-from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import Metrics, metric, smooth_names
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import params_for_rows
+from ipcjax.sweep.population import metrics_of, params_for_rows
 from ipcjax.tuning.parametrize import Parametrization
 
 __all__ = ["Weights", "TrainingSet", "training_set", "rollout_cost", "population", "Objective"]
@@ -162,9 +161,7 @@ class Objective:
         n = self.train.keys.shape[0]
         batch = jax.tree.map(lambda g: jnp.broadcast_to(g, (n,)), gains)
         params = dataclasses.replace(self.train.params, gains=batch)
-        return jax.vmap(lambda p, k: rollout(self.train.config, p, k).metrics)(
-            params, self.train.keys
-        )
+        return jax.vmap(lambda p, k: metrics_of(self.train.config, p, k))(params, self.train.keys)
 
     def raw(self, theta) -> jax.Array:
         """The population cost, not normalised."""

@@ -36,14 +36,12 @@ import optax
 import pandas as pd
 from scipy.stats import qmc
 
-from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
-from ipcjax.sim.loop import rollout
 from ipcjax.sim.metrics import declared, metric
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.population import base_params, evaluate_points
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of
 from ipcjax.worstcase.box import Box
 
 __all__ = [
@@ -268,7 +266,7 @@ def gradient_search(
     theta = jnp.asarray(Box.to_theta(u0))
 
     def objective(th):
-        m = rollout(config, space.update(p0, box.from_theta(th)), key).metrics
+        m = metrics_of(config, p0, key, box.from_theta(th))
         return severity(m, kind, T), m.failed
 
     start = time.perf_counter()
