@@ -43,7 +43,7 @@ from scipy import special, stats
 from ipcjax import space
 from ipcjax.errors import BadInput
 
-__all__ = ["Uncertain", "DISTRIBUTIONS", "TABLE_KEYS", "from_table"]
+__all__ = ["Uncertain", "DISTRIBUTIONS", "TABLE_KEYS", "from_table", "is_number"]
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "lognormal", "truncnormal")
 TABLE_KEYS = ("low", "high", "num", "values", "log", "dist", "mu", "sigma")
@@ -57,7 +57,8 @@ _DIST_KEYS = {
 }
 
 
-def _number(v) -> bool:
+def is_number(v) -> bool:
+    """A real number of TOML or numpy (a bool is not one)."""
     return isinstance(v, int | float | np.floating | np.integer) and not isinstance(v, bool)
 
 
@@ -130,7 +131,7 @@ class Uncertain:
         where = self._where
         for end in ("low", "high"):
             v = getattr(self, end)
-            if not _number(v):
+            if not is_number(v):
                 raise BadInput(f"{where}: {end} = {v!r}: must be a number")
             on_end = self.ENDS_ALLOWED and float(v) in (decl.range.low, decl.range.high)
             if not (decl.range.contains(float(v)) or on_end):
@@ -160,7 +161,7 @@ class Uncertain:
             self._check_range(decl)
             return
         for key in ("mu", "sigma"):
-            if not (_number(getattr(self, key)) and math.isfinite(getattr(self, key))):
+            if not (is_number(getattr(self, key)) and math.isfinite(getattr(self, key))):
                 raise BadInput(f"{where}: {key} = {getattr(self, key)!r}: must be a finite number")
             object.__setattr__(self, key, float(getattr(self, key)))
         if not self.sigma > 0:

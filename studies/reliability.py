@@ -22,7 +22,6 @@ Writes ``OUT/summary.csv``, ``OUT/summary.md``, ``OUT/estimates.json``,
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -149,9 +148,7 @@ def _write_tables(out: Path, rows, records, seconds, first, complete: bool) -> N
         "seconds": seconds,
         "complete": complete,
     }
-    tmp = out / ".summary.csv.tmp"
-    table.to_csv(tmp, index=False)
-    os.replace(tmp, out / "summary.csv")
+    write_text(out / "summary.csv", table.to_csv(index=False))
     write_text(out / "summary.md", text)
     write_text(out / "estimates.json", json.dumps(manifest, indent=1))
 

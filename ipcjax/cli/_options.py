@@ -84,9 +84,9 @@ def controller_spec(args, controller: str | None = None):
     controller = controller or args.controller
     takes = entry(controller).options
     options = {}
-    for option, (flag, text) in given_options(args).items():
+    for option, (used, text) in given_options(args).items():
         if option not in takes:
-            typed = f"{flag} {text}" if flag != "--option" else f"--option {option}={text}"
+            typed = f"{used} {text}" if used != "--option" else f"--option {option}={text}"
             raise BadInput(
                 f"{typed}: controller {controller} does not take it "
                 f"(its options: {', '.join(takes) or 'none'})"

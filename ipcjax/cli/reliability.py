@@ -53,7 +53,7 @@ def _options(args) -> dict:
         opts["n"] = args.n
     elif m in _DEFAULT_N:
         opts["n"] = _DEFAULT_N[m]
-    if m != "form" and m != "sorm":
+    if m not in ("form", "sorm"):
         opts["seed"] = args.seed
     if m == "subset":
         opts.update(p0=args.p0, max_levels=args.max_levels)

@@ -111,7 +111,6 @@ def convergence_figure(results: dict, exact: dict | None = None):
     ``results``: ``{controller: {method: Estimate}}``; ``exact``: ``{controller: p}``."""
     fig, axes = _panels(len(results), 4.4, 3.5)
     for ax, (controller, by_method) in zip(axes.flat, results.items(), strict=False):
-        floor = []
         for method, e in by_method.items():
             colour, label = _COLOURS[method], METHOD_LABELS[method]
             h = np.asarray([[np.nan if v is None else v for v in row] for row in e.history], float)
@@ -126,7 +125,6 @@ def convergence_figure(results: dict, exact: dict | None = None):
             if ok.any():
                 ax.plot(n[ok], p[ok], "-o", ms=2.5, color=colour, label=label)
                 ax.fill_between(n[ok], np.maximum(lo[ok], 1e-300), hi[ok], color=colour, alpha=0.15)
-                floor.append(np.nanmin(lo[ok][lo[ok] > 0]) if (lo[ok] > 0).any() else p[ok].min())
             elif np.isfinite(hi[-1]):
                 ax.plot(n[-1:], hi[-1:], "v", color=colour, label=f"{label}: upper bound")
         if exact and controller in exact:

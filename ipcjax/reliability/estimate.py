@@ -92,12 +92,12 @@ class Estimate:
             estimator's standard error for importance sampling, from its coefficient of
             variation for subset simulation; for FORM and SORM only the bracket the
             bisection left on ``beta`` (their approximation error is not in it).
-        rollouts: rollouts run, every kind counted (``cost`` splits them).
         cov: coefficient of variation of the estimate (sampling methods).
         beta: the reliability index ``-Phi^-1(p)`` of FORM / SORM's design point.
         design_points: FORM's design points, most probable first.
         history: ``(rollouts, p, low, high)`` as the estimate went on.
-        cost: ``{"rollouts", "forward", "with_gradient", "with_hessian"}``.
+        cost: ``{"rollouts", "forward", "with_gradient", "with_hessian"}``: the rollouts
+            run, every kind counted in ``"rollouts"`` (:attr:`rollouts`), and split.
         note: what a reader must know (no failure seen, an approximation that broke).
         details: method-specific numbers (curvatures, levels, acceptance rates).
     """
@@ -105,7 +105,6 @@ class Estimate:
     method: str
     p_failure: float
     ci: tuple[float, float]
-    rollouts: int
     cov: float | None = None
     beta: float | None = None
     design_points: tuple[DesignPoint, ...] = ()
@@ -113,6 +112,11 @@ class Estimate:
     cost: dict = dataclasses.field(default_factory=dict)
     note: str = ""
     details: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def rollouts(self) -> int:
+        """Rollouts run, every kind counted."""
+        return int(self.cost.get("rollouts", 0))
 
     def to_dict(self, names=()) -> dict:
         d = {

@@ -19,11 +19,12 @@ points inside the bracket per round until it is narrower than ``tol``. Several s
 (the HL-RF direction at the origin and both directions of every axis) find several
 failure regions; their design points are kept when they are distinct.
 
-**FORM** gives ``p = Phi(-beta)`` for the most probable design point, ``beta`` its
-distance, and the importance factors ``alpha_i^2``. **SORM** corrects it with the main
-curvatures ``kappa_i`` of the failure surface at ``u*``: the eigenvalues of the Hessian
-``d^2 g / du^2`` (forward over forward autodiff) in the tangent plane, divided by
-``|dg/du|``. Breitung (1984): ``p = Phi(-beta) prod (1 + beta kappa_i)^(-1/2)``;
+**FORM** gives ``Phi(-beta_j)`` for each distinct design point, ``beta_j`` its distance,
+summed over the points (one failure region each), with the most probable point's
+``beta`` and importance factors ``alpha_i^2``. **SORM** corrects each point's share with
+the main curvatures ``kappa_i`` of the failure surface there (:func:`curvatures`: from the
+Hessian of ``g`` where ``g`` is continuous across the boundary, by point fitting on the
+flag where it jumps). Breitung (1984): ``p = Phi(-beta) prod (1 + beta kappa_i)^(-1/2)``;
 Hohenbichler and Rackwitz (1988) replace ``beta`` by ``phi(beta) / Phi(-beta)``.
 """
 
@@ -236,7 +237,6 @@ def _no_point(method, ls, start, r_max, history, n_dirs):
         method=method,
         p_failure=0.0,
         ci=(0.0, float("nan")),
-        rollouts=ls.spent(start)["rollouts"],
         history=tuple((r, 0.0, 0.0, float("nan")) for r, _ in history),
         cost=ls.spent(start),
         note=(
@@ -282,7 +282,6 @@ def form(ls: LimitState, **options) -> Estimate:
         method="form",
         p_failure=p,
         ci=(min(ends), max(ends)),
-        rollouts=ls.spent(start)["rollouts"],
         beta=p0.beta,
         design_points=tuple(points),
         history=tuple((r, float(stats.norm.sf(b)), np.nan, np.nan) for r, b in history),
@@ -379,9 +378,7 @@ def sorm(ls: LimitState, curvature: str = "auto", form_estimate=None, **options)
     f = form_estimate or form(ls, **options)
     if not f.design_points or f.details["origin_failed"]:
         note = f.note if not f.design_points else f.note + "; SORM gives FORM's value here"
-        return dataclasses.replace(
-            f, method="sorm", cost=ls.spent(start), note=note, rollouts=ls.spent(start)["rollouts"]
-        )
+        return dataclasses.replace(f, method="sorm", cost=ls.spent(start), note=note)
     found = [curvatures(ls, q, curvature) for q in f.design_points]
     kappas, how = [k for k, _ in found], found[0][1]
     points = f.design_points
@@ -414,7 +411,6 @@ def sorm(ls: LimitState, curvature: str = "auto", form_estimate=None, **options)
         method="sorm",
         p_failure=p,
         ci=(ends[0], ends[1]),
-        rollouts=ls.spent(start)["rollouts"],
         beta=f.beta,
         design_points=points,
         history=f.history + ((ls.spent(start)["rollouts"], p, np.nan, np.nan),),

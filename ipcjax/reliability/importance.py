@@ -57,7 +57,6 @@ def importance_sampling(
             method="is",
             p_failure=0.0,
             ci=(0.0, float("nan")),
-            rollouts=ls.spent(start)["rollouts"],
             cost=ls.spent(start),
             note=note.strip("; "),
         )
@@ -84,7 +83,6 @@ def importance_sampling(
         method="is",
         p_failure=p,
         ci=(low, high),
-        rollouts=ls.spent(start)["rollouts"],
         cov=cov,
         beta=None,
         design_points=tuple(design_points),

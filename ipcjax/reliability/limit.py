@@ -1,6 +1,7 @@
 """Limit states in standard-normal space: ``g(u)`` on batches of points, ``g < 0`` failing.
 
-Every reliability method (:mod:`ipcjax.reliability.methods`) sees only this interface:
+Every reliability method (``mc``, ``form``, ``importance``, ``subset``) sees only this
+interface:
 
 - :meth:`LimitState.values`: ``g`` and the failure flags of a batch of points ``u``
   ``(n, d)`` -- one batch, one call of the population evaluator for the pendulum;
@@ -30,8 +31,14 @@ import pandas as pd
 from ipcjax import space
 from ipcjax.errors import BadInput
 from ipcjax.reliability.model import Limit, ReliabilityModel
-from ipcjax.sim.params import SimConfig, n_steps_for
-from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sweep_lanes
+from ipcjax.sim.params import SimConfig
+from ipcjax.sweep.population import (
+    base_params,
+    evaluate_points,
+    metrics_of,
+    sim_config,
+    sweep_lanes,
+)
 
 __all__ = ["LimitState", "FunctionLimitState", "PendulumLimitState"]
 
@@ -202,7 +209,8 @@ class PendulumLimitState(LimitState):
                 "it has no useful derivative: use --method mc or subset"
             )
         u = self._points(u)
-        run = _compiled(self._config(), self.model.inputs, self.model.limit, order)
+        config = sim_config(self.design, self.spec)
+        run = _compiled(config, self.model.inputs, self.model.limit, order)
         key = jax.random.key(self.model.seed)
         params = jax.tree.map(jnp.asarray, self.base)
         outs = [
@@ -220,15 +228,6 @@ class PendulumLimitState(LimitState):
         g, dg, h = self._derivatives(u, 2)
         self.hessian_rollouts += len(g)
         return g, dg, h
-
-    def _config(self) -> SimConfig:
-        d = self.design
-        return SimConfig(
-            controller=self.spec,
-            n_steps=n_steps_for(d.T, d.dt),
-            dtype=d.dtype,
-            surrogates=d.surrogates,
-        )
 
 
 @functools.lru_cache(maxsize=32)

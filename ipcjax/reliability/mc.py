@@ -55,7 +55,6 @@ def monte_carlo(ls: LimitState, n: int = 10_000, seed: int = 0, chunk: int = 819
         method="mc",
         p_failure=p,
         ci=(low, high),
-        rollouts=ls.spent(start)["rollouts"],
         cov=cov,
         history=tuple(history),
         cost=ls.spent(start),

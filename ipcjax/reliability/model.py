@@ -190,10 +190,6 @@ class ReliabilityModel:
         return tuple(i.name for i in self.inputs)
 
     @property
-    def dim(self) -> int:
-        return len(self.inputs)
-
-    @property
     def seed(self) -> int:
         return self.design.first_seed
 

@@ -179,7 +179,6 @@ def subset_simulation(
         method="subset",
         p_failure=float(p),
         ci=(float(low), float(high)),
-        rollouts=ls.spent(start)["rollouts"],
         cov=cov,
         history=tuple(history),
         cost=ls.spent(start),

@@ -48,7 +48,7 @@ from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_jacobians
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
-from ipcjax.sweep.population import evaluate_points, params_for_rows
+from ipcjax.sweep.population import evaluate_points, params_for_rows, row_keys
 
 __all__ = [
     "saltelli_sample",
@@ -291,7 +291,7 @@ def simulator_gradients(
         design = _design(pd.DataFrame(values), controller, base)
         table = rollout_table(design)
         params = params_for_rows(design, spec, table)
-        keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
+        keys = row_keys(table)
         config = SimConfig(
             controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True
         )

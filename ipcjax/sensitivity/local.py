@@ -29,7 +29,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import metrics_of, params_for_rows
+from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys
 
 __all__ = [
     "metric_jacobians",
@@ -140,7 +140,7 @@ def local_sensitivities(
         space.info(n, spec)  # unknown names fail here, in one line
     table = rollout_table(design)
     params = params_for_rows(design, spec, table)
-    keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
+    keys = row_keys(table)
     v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
     config = SimConfig(controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True)
     F, J, failed = metric_jacobians(config, names, metrics, params, keys, v0, batch=batch)

@@ -49,6 +49,8 @@ __all__ = [
     "evaluate",
     "evaluate_points",
     "metrics_of",
+    "sim_config",
+    "row_keys",
     "check_points",
     "params_for_rows",
     "base_params",
@@ -195,17 +197,27 @@ def frame(design, block: pd.DataFrame, m) -> pd.DataFrame:
     )
 
 
-def dispatch(design, spec, block: pd.DataFrame, devs, lanes):
-    """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
-    config = SimConfig(
+def sim_config(design: SweepDesign, spec: ControllerSpec) -> SimConfig:
+    """The static structure of ``design``'s rollouts of ``spec``: horizon, ``dtype``, the
+    surrogate metrics if asked."""
+    return SimConfig(
         controller=spec,
         n_steps=n_steps_for(design.T, design.dt),
         dtype=design.dtype,
         surrogates=design.surrogates,
     )
-    runner = chunk_runner(config, devs, lanes)
+
+
+def row_keys(rows: pd.DataFrame) -> jax.Array:
+    """The PRNG key of each row, from its ``seed`` column."""
+    return jax.vmap(jax.random.key)(jnp.asarray(rows.seed.to_numpy()))
+
+
+def dispatch(design, spec, block: pd.DataFrame, devs, lanes):
+    """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
+    runner = chunk_runner(sim_config(design, spec), devs, lanes)
     params = params_for_rows(design, spec, block)
-    keys = jax.vmap(jax.random.key)(jnp.asarray(block.seed.to_numpy()))
+    keys = row_keys(block)
     params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
     return runner(params, keys)
 
@@ -283,5 +295,3 @@ def with_axes(design: SweepDesign, names) -> SweepDesign:
     them; points with a seed column alone run the base design's one point)."""
     axes = tuple(Axis(n, values=(float(space.info(n).default),)) for n in names)
     return dataclasses.replace(design, axes=axes, kind="grid")
-
-

@@ -29,7 +29,7 @@ from ipcjax.model.scenarios import SCENARIOS
 from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict, flatten_tables
 from ipcjax.tuning.objective import OBJECTIVES, Weights
 from ipcjax.tuning.parametrize import Bound
-from ipcjax.uncertain import from_table
+from ipcjax.uncertain import from_table, is_number
 
 __all__ = ["TuneConfig", "default_config", "load_config", "PAPER_SCENARIOS"]
 
@@ -284,12 +284,9 @@ def _bounds(raw) -> dict:
         name = gain_name(k)
         if isinstance(v, dict):
             out[name] = from_table(name, v, "bounds", keys=("low", "high", "log"), cls=Bound)
-        elif isinstance(v, list) and len(v) == 2 and all(_is_number(x) for x in v):
+        elif isinstance(v, list) and len(v) == 2 and all(is_number(x) for x in v):
             out[name] = Bound.of(name, v)
         else:
             raise BadInput(f"bounds {k} = {v!r}: must be [low, high] or a table low, high, log")
     return out
 
-
-def _is_number(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)

@@ -34,7 +34,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import Metrics, metric, smooth_names
 from ipcjax.sim.params import SimConfig, SimParams, n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import metrics_of, params_for_rows
+from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys
 from ipcjax.tuning.parametrize import Parametrization
 
 __all__ = ["Weights", "TrainingSet", "training_set", "rollout_cost", "population", "Objective"]
@@ -99,7 +99,7 @@ def training_set(design: SweepDesign, controller: str | ControllerSpec) -> Train
     design = dataclasses.replace(design, controllers=(spec.name,))
     table = rollout_table(design)
     params = jax.tree.map(jnp.asarray, params_for_rows(design, spec, table))
-    keys = jax.vmap(jax.random.key)(jnp.asarray(table.seed.to_numpy()))
+    keys = row_keys(table)
     config = SimConfig(
         controller=spec,
         n_steps=n_steps_for(design.T, design.dt),
