@@ -8,7 +8,8 @@ The layout follows the model specification (``docs/model.md``):
 - :mod:`ipcjax.space` -- every traced number by name; :mod:`ipcjax.uncertain` -- one
   uncertain parameter (values, range or distribution);
 - :mod:`ipcjax.sweep` -- Monte Carlo designs, the sharded engine, statistics, reports;
-- :mod:`ipcjax.figures`, :mod:`ipcjax.cli`, :mod:`ipcjax.plugins`.
+- :mod:`ipcjax.figures`, :mod:`ipcjax.cli`, :mod:`ipcjax.plugins`;
+- :mod:`ipcjax.explorer` -- ``ipcjax.explore(...)``, the notebook explorer (ipywidgets).
 
 **What importing ipcjax changes in JAX.** A JAX library would rather leave process-wide
 flags to its user (equinox and diffrax do). ipcjax is as much an application as a library:
@@ -94,6 +95,17 @@ from ipcjax.sim.metrics import register as register_metric  # noqa: E402
 
 __version__ = "0.2.0"
 
+
+def __getattr__(name: str):
+    # ipcjax.explore (the notebook explorer, ipcjax.explorer) is imported on first use: it
+    # brings the sweep machinery and ipywidgets, which ``import ipcjax`` does not need.
+    if name == "explore":
+        from ipcjax.explorer import explore
+
+        return explore
+    raise AttributeError(f"module 'ipcjax' has no attribute {name!r}")
+
+
 __all__ = [
     "CONTROLLERS",
     "JAX_SETUP",
@@ -113,6 +125,7 @@ __all__ = [
     "SimParams",
     "Trajectory",
     "build",
+    "explore",
     "interval",
     "nonnegative",
     "param",

@@ -24,6 +24,8 @@ import contextlib
 import contextvars
 import dataclasses
 import difflib
+import functools
+import types
 from collections.abc import Mapping
 
 import numpy as np
@@ -93,7 +95,11 @@ class ParamInfo:
         return f"{self.name} ({self.unit})" if self.unit and self.unit != "1" else self.name
 
 
-def _group(cls, group: str, path: tuple[str, ...]) -> dict[str, ParamInfo]:
+@functools.lru_cache(maxsize=256)
+def _group(cls, group: str, path: tuple[str, ...]) -> Mapping[str, ParamInfo]:
+    # Cached per class (a declaration never changes once its class exists; a re-registered
+    # controller brings a new class): building these is most of what a lookup costs, and
+    # a design file or a slider move looks names up hundreds of times.
     out = {}
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
     for field, spec in param_specs(cls).items():
@@ -109,7 +115,7 @@ def _group(cls, group: str, path: tuple[str, ...]) -> dict[str, ParamInfo]:
             plausible=spec.plausible,
             log_scale=spec.log_scale,
         )
-    return out
+    return types.MappingProxyType(out)
 
 
 _DERIVED = {
@@ -282,9 +288,10 @@ def check_distinct(names, labels: Mapping[str, str] | None = None) -> None:
     ``labels``: name -> what the user typed, for the message."""
     labels = labels or {}
     names = list(names)
+    sets = {n: builtins.set(info(n).sets or (n,)) for n in names}
     for k, a in enumerate(names):
         for b in names[k + 1 :]:
-            common = builtins.set(info(a).sets or (a,)) & builtins.set(info(b).sets or (b,))
+            common = sets[a] & sets[b]
             if common:
                 raise BadInput(
                     f"{labels.get(a, a)} and {labels.get(b, b)} both set "

@@ -20,3 +20,13 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """A test that makes pyplot figures and does not close them would otherwise leave
+    them open for the rest of the session (matplotlib warns from 20 on)."""
+    yield
+    import matplotlib.pyplot as plt
+
+    plt.close("all")

@@ -17,6 +17,7 @@ SMALL = {
         "T = 2.0\nPOP_POINTS = 3\nPOP_SEEDS = 1\nOAT_POINTS = 4\nOAT_SEEDS = 1\nN_SOBOL = 8\n"
     ),
     "reproduce_paper.ipynb": "SEEDS = 2\nVARIANTS = 'default'\nT = 6.0\n",
+    "explore.ipynb": "T = 1.0\nSEEDS = 2\nAXIS_POINTS = 3\nMOVES = 2\n",
 }
 
 
@@ -71,3 +72,31 @@ def test_notebook_runs_top_to_bottom(name):
         if "image/png" in o.get("data", {})
     )
     assert images >= 3, images  # every notebook shows its figures
+
+
+WIDGET_STATE = "application/vnd.jupyter.widget-state+json"
+
+
+@pytest.mark.slow
+def test_the_explorer_notebook_saves_its_widgets_in_the_metadata():
+    """The executed explorer notebook carries its widgets' state (sliders, pickers, the
+    figures' images), as nbclient stores it, so a rendered copy can show them; and its
+    timed moves compiled nothing."""
+    nb = execute(NOTEBOOKS / "explore.ipynb", SMALL["explore.ipynb"])
+    state = nb.metadata["widgets"][WIDGET_STATE]["state"]
+    models = [m["state"] for m in state.values()]
+    sliders = {m.get("description") for m in models if m.get("_model_name") == "FloatSliderModel"}
+    assert {"k1", "k2", "phi", "eta"} <= sliders
+    assert any(m.get("_model_name") == "FloatLogSliderModel" for m in models)  # mass_scale
+    dropdowns = {m.get("description") for m in models if m.get("_model_name") == "DropdownModel"}
+    assert dropdowns == {"controller", "scenario"}
+    assert sum(m.get("_model_name") == "ImageModel" for m in models) == 4  # 2 apps x 2 figures
+    out = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert "0 traces and 0 compilations in 2 moves" in out
+
+
+def test_the_sensitivity_notebook_links_to_the_explorer_from_each_section():
+    nb = nbformat.read(NOTEBOOKS / "sensitivity.ipynb", as_version=4)
+    sections = [c.source for c in nb.cells if c.cell_type == "markdown" and c.source[:3] == "## "]
+    assert len(sections) == 3
+    assert all("(explore.ipynb)" in s for s in sections)
