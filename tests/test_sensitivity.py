@@ -2,6 +2,8 @@
 DGSM by autodiff against central differences and its bound, local sensitivities of a
 rollout against central differences, and the simulator as the model."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -243,3 +245,21 @@ def test_one_at_a_time_counts_failures_per_value():
     assert h.failure_rate[0.0] == 0.0 and h.failure_rate[30.0] == 1.0
     assert np.isnan(h["median"][30.0])  # no survivor, no median
     assert (c[c.controller == "elm-hnftsm"].rollouts == 2).all()
+
+
+def test_a_float32_design_runs_its_derivatives_in_float32_too():
+    """The gradient modes take their structure from the design (population.sim_config):
+    a float32 design's derivatives are float32 numbers, close to float64's, not float64
+    ones silently (tuning, the worst-case ascent and DGSM build theirs the same way)."""
+    from ipcjax.tuning.objective import training_set
+
+    axis = Axis("mass_scale", values=(1.0, 2.0))
+    d64 = SweepDesign(controllers=("hnftsm",), axes=(axis,), seeds=1, T=0.5)
+    d32 = dataclasses.replace(d64, dtype="float32")
+    assert training_set(d32, "hnftsm").config.dtype == "float32"
+    assert training_set(d64, "hnftsm").config.dtype == "float64"
+    kw = dict(names=["gains.k1", "plant.L"], metrics=["rms_theta"])
+    a = local_sensitivities("hnftsm", d64, **kw)
+    b = local_sensitivities("hnftsm", d32, **kw)
+    assert not np.array_equal(a.derivative, b.derivative)  # float32 ran
+    np.testing.assert_allclose(b.derivative, a.derivative, rtol=2e-3)

@@ -22,7 +22,6 @@ __all__ = [
 ]
 
 
-
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows ``(default: X)`` where there is a default worth showing (not None or False)
     and the help does not already give it."""

@@ -229,9 +229,6 @@ def run_boundary(args) -> int:
             shown = "n/a" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
             print(f"  {k:<{width}}{shown}")
     else:
-        print(
-            f"boundary of {spec.label} over {x.name} x {y.name}: "
-            f"{len(result['boundary'])} rays"
-        )
+        print(f"boundary of {spec.label} over {x.name} x {y.name}: {len(result['boundary'])} rays")
     print(f"wrote {out}/")
     return 0

@@ -46,9 +46,8 @@ from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_jacobians
-from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
-from ipcjax.sweep.population import evaluate_points, params_for_rows, row_keys
+from ipcjax.sweep.population import evaluate_points, params_for_rows, row_keys, sim_config
 
 __all__ = [
     "saltelli_sample",
@@ -292,9 +291,7 @@ def simulator_gradients(
         table = rollout_table(design)
         params = params_for_rows(design, spec, table)
         keys = row_keys(table)
-        config = SimConfig(
-            controller=spec, n_steps=n_steps_for(design.T, design.dt), surrogates=True
-        )
+        config = sim_config(design, spec, surrogates=True)
         names, logs = [i.name for i in inputs], [i.log for i in inputs]
         # the one derivative path (sensitivity.local): in each input's uniform coordinate
         V, J, failed = metric_jacobians(config, names, metrics, params, keys, z, logs, batch)

@@ -197,14 +197,23 @@ def frame(design, block: pd.DataFrame, m) -> pd.DataFrame:
     )
 
 
-def sim_config(design: SweepDesign, spec: ControllerSpec) -> SimConfig:
+def sim_config(
+    design: SweepDesign,
+    spec: ControllerSpec,
+    *,
+    surrogates: bool | None = None,
+    checkpoint: bool = False,
+) -> SimConfig:
     """The static structure of ``design``'s rollouts of ``spec``: horizon, ``dtype``, the
-    surrogate metrics if asked."""
+    surrogate metrics if the design asks (or ``surrogates``: the gradient modes always do),
+    ``checkpoint`` per sample for reverse-mode gradients. Every caller that builds rollouts
+    of a design takes its structure from here, so a float32 design is float32 everywhere."""
     return SimConfig(
         controller=spec,
         n_steps=n_steps_for(design.T, design.dt),
         dtype=design.dtype,
-        surrogates=design.surrogates,
+        surrogates=design.surrogates if surrogates is None else surrogates,
+        checkpoint=checkpoint,
     )
 
 

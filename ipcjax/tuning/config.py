@@ -289,4 +289,3 @@ def _bounds(raw) -> dict:
         else:
             raise BadInput(f"bounds {k} = {v!r}: must be [low, high] or a table low, high, log")
     return out
-

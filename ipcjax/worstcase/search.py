@@ -39,9 +39,8 @@ from scipy.stats import qmc
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import declared, metric
-from ipcjax.sim.params import SimConfig, n_steps_for
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.population import base_params, evaluate_points, metrics_of
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sim_config
 from ipcjax.worstcase.box import Box
 
 __all__ = [
@@ -80,9 +79,7 @@ SEVERITIES = {
         _column("max_abs_theta"),
         "max_abs_theta",
     ),
-    "rms": Severity(
-        "angle RMS, rad", lambda m, T: m.rms_theta, _column("rms_theta"), "rms_theta"
-    ),
+    "rms": Severity("angle RMS, rad", lambda m, T: m.rms_theta, _column("rms_theta"), "rms_theta"),
     "settling": Severity(
         "settling surrogate of theta, s",
         lambda m, T: m.settling_surrogate_theta,
@@ -254,12 +251,7 @@ def gradient_search(
     box.check(spec)
     design = _design(base, spec.name, sharpness)
     T = design.T
-    config = SimConfig(
-        controller=spec,
-        n_steps=n_steps_for(design.T, design.dt),
-        checkpoint=True,
-        surrogates=True,
-    )
+    config = sim_config(design, spec, surrogates=True, checkpoint=True)
     p0 = jax.tree.map(jnp.asarray, base_params(design, spec))
     key = jax.random.key(design.first_seed)
     u0 = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(starts)
