@@ -21,7 +21,7 @@ from ipcjax.sim import metrics
 
 # A controller module a user might keep beside a design file: u = k theta + c thetadot
 # (N) with a static option, the sign of the cart feedback.
-_MODULE = '''
+_MODULE = """
 import jax.numpy as jnp
 import ipcjax
 
@@ -43,7 +43,7 @@ def make(cart: str = "on"):
 
 ipcjax.register("{name}", make, gains=G,
     options={{"cart": ipcjax.Option("on", ("on", "off"), doc="cart feedback")}})
-'''
+"""
 
 
 @pytest.fixture
@@ -148,8 +148,8 @@ def test_an_installed_controller_runs_through_every_command(tmp_path):
     assert (df[df.limit == np.inf].max_abs_u > 0.5).any()
     (tmp_path / "t.toml").write_text(
         'controller = "pd"\nsteps = 2\nbaselines = false\n'
-        '[train]\nseeds = 1\nT = 0.5\n[train.axes.mass_scale]\nvalues = [1.0]\n'
-        '[heldout.h]\nseeds = 1\nT = 0.5\n[heldout.h.axes.mass_scale]\nvalues = [2.0]\n'
+        "[train]\nseeds = 1\nT = 0.5\n[train.axes.mass_scale]\nvalues = [1.0]\n"
+        "[heldout.h]\nseeds = 1\nT = 0.5\n[heldout.h.axes.mass_scale]\nvalues = [2.0]\n"
     )
     r = cli_here("tune", "--config", tmp_path / "t.toml", "--out", tmp_path / "t", "-q")
     assert r.returncode == 0, r.stderr

@@ -103,10 +103,28 @@ def test_importance_sampling_intervals_cover_the_exact_value(make, exact):
     [(lambda: linear(4.0, [2**-0.5, 2**-0.5]), stats.norm.sf(4.0)), (parabolic, parabolic_exact())],
     ids=["linear", "parabolic"],
 )
-def test_subset_intervals_cover_the_exact_value(make, exact):
-    coverage, cost = _coverage(make, "subset", exact, 30, n=1000)
+@pytest.mark.parametrize("sampler", ["mma", "acs"])
+def test_subset_intervals_cover_the_exact_value(make, exact, sampler):
+    coverage, cost = _coverage(make, "subset", exact, 30, n=1000, sampler=sampler)
     assert coverage >= 0.9  # Au and Beck's upper bound on the CoV: on the safe side
     assert max(cost) < 10_000
+
+
+def test_adaptive_conditional_sampling_spreads_less_than_modified_metropolis():
+    """The chains' sampler is what makes subset simulation's estimate spread: on a 1-D
+    linear state at p = 1.4e-4, 30 runs each, aCS's estimates spread less than MMA's
+    (0.17 against 0.29 at 2 000 points per level, 40 runs) and centre on the exact value."""
+    ls, exact = linear(3.63), stats.norm.sf(3.63)
+    runs = {
+        s: np.array(
+            [rel.subset_simulation(ls, n=1000, seed=k, sampler=s).p_failure for k in range(30)]
+        )
+        for s in ("acs", "mma")
+    }
+    spread = {s: p.std() / exact for s, p in runs.items()}
+    assert spread["acs"] < 0.8 * spread["mma"], spread
+    # its mean on the exact value: 30 runs of spread ~0.25 give a standard error of ~0.05
+    assert abs(runs["acs"].mean() / exact - 1) < 0.15
 
 
 def test_crude_monte_carlo_and_its_exact_binomial_interval():
@@ -159,6 +177,7 @@ def test_no_failure_in_reach_is_reported_not_invented():
         (lambda ls: rel.monte_carlo(ls, n=0), "n = 0"),
         (lambda ls: rel.subset_simulation(ls, n=1000, p0=0.3), "p0 n chains"),
         (lambda ls: rel.subset_simulation(ls, p0=1.5), "p0 = 1.5"),
+        (lambda ls: rel.subset_simulation(ls, sampler="gibbs"), "sampler = 'gibbs'"),
         (lambda ls: rel.form(ls, r_max=-1.0), "r_max = -1.0"),
         (lambda ls: rel.analyse(ls, "magic"), "method = 'magic'"),
         (lambda ls: rel.analyse(ls, "form", n=10), "method form"),

@@ -147,6 +147,19 @@ def test_the_command_line_prints_the_json_the_issue_names(tmp_path):
     )
     wrong = cli_here("reliability", cfg)
     assert wrong.returncode == 2 and "lognormal" in wrong.stderr and "Traceback" not in wrong.stderr
+    gibbs = cli_here("reliability", cfg, "--method", "subset", "--sampler", "gibbs")
+    assert gibbs.returncode == 2 and "--sampler" in gibbs.stderr and "acs" in gibbs.stderr
+
+
+def test_the_subset_sampler_flag_reaches_the_method():
+    import argparse
+
+    from ipcjax.cli.reliability import _options
+
+    args = argparse.Namespace(
+        method="subset", n=None, seed=3, p0=0.1, max_levels=4, r_max=8.0, sampler="mma"
+    )
+    assert _options(args) == {"n": 2000, "seed": 3, "p0": 0.1, "max_levels": 4, "sampler": "mma"}
 
 
 def test_the_example_model_is_the_study_s():

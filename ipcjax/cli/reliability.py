@@ -37,6 +37,12 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=seed, default=0, help="seed of the random draws")
     p.add_argument("--p0", type=number, default=0.1, help="subset: conditional probability")
     p.add_argument("--max-levels", type=positive_int, default=10, help="subset: levels at most")
+    p.add_argument(
+        "--sampler",
+        choices=("mma", "acs"),
+        default="mma",
+        help="subset: the chains' sampler, modified Metropolis or adaptive conditional sampling",
+    )
     p.add_argument("--r-max", type=number, default=8.0, help="FORM: how far a ray looks, |u|")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run)
@@ -56,7 +62,7 @@ def _options(args) -> dict:
     if m not in ("form", "sorm"):
         opts["seed"] = args.seed
     if m == "subset":
-        opts.update(p0=args.p0, max_levels=args.max_levels)
+        opts.update(p0=args.p0, max_levels=args.max_levels, sampler=args.sampler)
     if m in ("form", "sorm", "is"):
         opts["r_max"] = args.r_max
     return opts

@@ -8,10 +8,32 @@ conditioned on ``g <= b``: the ``n`` new points are distributed as the inputs gi
 
     ``p = p0^L * (failures at level L) / n``.
 
-The chains use the modified Metropolis algorithm (Au and Beck's component-wise sampler):
-every coordinate proposes ``u_k + spread * N(0, 1)`` and keeps it with probability
-``min(1, phi(candidate) / phi(u_k))``; the moved point is kept if ``g <= b``. Every level's
-chains step together: one batch of rollouts per step.
+Two samplers grow the chains; every level's chains step together, one batch of rollouts
+per step:
+
+- ``"mma"`` (default), the modified Metropolis algorithm (Au and Beck's component-wise
+  sampler): every coordinate proposes ``u_k + spread * N(0, 1)`` and keeps it with
+  probability ``min(1, phi(candidate) / phi(u_k))``; the moved point is kept if
+  ``g <= b``. A point that no coordinate moved costs no rollout.
+- ``"acs"``, adaptive conditional sampling (Papaioannou, Betz, Zwirglmaier and Straub,
+  2015, Probabilistic Engineering Mechanics 41): the candidate ``v = rho u + sigma xi``,
+  ``xi ~ N(0, I)``, ``rho = sqrt(1 - sigma^2)`` per coordinate, leaves the standard normal
+  invariant, so it is kept if ``g(v) <= b`` alone; ``sigma_k = min(1, lambda s_k)`` with
+  ``s_k`` the spread of the level's seeds in coordinate ``k``, and ``lambda`` adapted after
+  every step toward 44 % of candidates kept (``log lambda += (kept - 0.44) / sqrt(step)``),
+  carried from level to level. Every candidate costs a rollout.
+
+Measured (linear limit states, 40 runs of 2 000 points per level at ``p = 1.42e-4``): the
+estimates' spread (actual coefficient of variation) is 0.17 with ``"acs"`` against 0.29
+with ``"mma"`` in one dimension, mean 0.98 against 0.90 of the exact value, for 7 535
+against 5 709 rollouts: 3.2 % of crude MC's rollouts for the same actual spread against
+7.0 %; in four dimensions 0.18 against 0.21 at equal cost; at ``p = 1e-6`` in two
+dimensions (60 runs of 1 000) 0.45 against 0.65. ``"mma"`` stays the default because the
+reported (upper-bound) coefficient of variation, which the intervals use, prices aCS's
+extra rollouts higher than its smaller spread: on HNTSM's closed-form case (p = 6.73e-6)
+aCS gives 6.56e-6 [2.29e-6, 1.88e-5] with 11 000 rollouts, MMA 4.70e-6 [1.17e-6,
+1.88e-5] with 7 549. Neither finds the ELM controllers' long-pendulum failure
+(docs/reliability.md): that is the limit state's doing, not the sampler's.
 
 The coefficient of variation of each level, ``delta_i^2 = (1 - p_i) / (p_i n) (1 +
 gamma_i)`` (Au and Beck's eqs. 28-29), counts the correlation within the chains
@@ -32,9 +54,12 @@ from ipcjax.errors import BadInput
 from ipcjax.reliability.estimate import Estimate, clopper_pearson
 from ipcjax.reliability.limit import LimitState
 
-__all__ = ["subset_simulation", "chain_gamma"]
+__all__ = ["subset_simulation", "chain_gamma", "SAMPLERS"]
 
 _Z = stats.norm.ppf(0.975)
+SAMPLERS = ("mma", "acs")
+_ACS_START = 0.6  # aCS's first scale lambda (Papaioannou et al.'s choice)
+_ACS_TARGET = 0.44  # the share of candidates aCS aims to keep
 
 
 def chain_gamma(indicator: np.ndarray) -> float:
@@ -73,6 +98,7 @@ def subset_simulation(
     seed: int = 0,
     max_levels: int = 10,
     spread: float = 1.0,
+    sampler: str = "mma",
 ) -> Estimate:
     """Subset simulation with ``n`` points per level (module docstring).
 
@@ -84,7 +110,9 @@ def subset_simulation(
         seed: the ``numpy`` generator of every draw.
         max_levels: levels after level 0 before giving up (``p`` below ``p0^max_levels``
             is then reported as an upper estimate).
-        spread: standard deviation of the proposal, per coordinate.
+        spread: ``"mma"``: standard deviation of the proposal, per coordinate.
+        sampler: ``"mma"`` (modified Metropolis) or ``"acs"`` (adaptive conditional
+            sampling); see the module docstring.
     """
     if not (isinstance(n, int) and n >= 10):
         raise BadInput(f"n = {n!r}: must be an integer >= 10 (points per level)")
@@ -100,6 +128,9 @@ def subset_simulation(
         raise BadInput(f"max_levels = {max_levels!r}: must be an integer >= 1")
     if not (isinstance(spread, float | int) and spread > 0 and math.isfinite(spread)):
         raise BadInput(f"spread = {spread!r}: must be a finite number > 0")
+    if sampler not in SAMPLERS:
+        raise BadInput(f"sampler = {sampler!r}: must be one of {', '.join(SAMPLERS)}")
+    scale = _ACS_START
     start = ls.cost
     rng = np.random.default_rng(seed)
     d = ls.dim
@@ -136,18 +167,26 @@ def subset_simulation(
         u_c[:, 0], g_c[:, 0], f_c[:, 0] = seeds, g_seeds, failed[order[:nc]]
         state, g_state, f_state = seeds.copy(), g_seeds.copy(), failed[order[:nc]].copy()
         accepted = proposed = 0
+        seed_spread = np.std(seeds, axis=0)
         for k in range(1, ns):
-            cand = state + spread * rng.standard_normal((nc, d))
-            keep = rng.random((nc, d)) < np.exp(-0.5 * (cand**2 - state**2))
-            xi = np.where(keep, cand, state)
-            moved = np.flatnonzero(keep.any(axis=1))
+            if sampler == "acs":
+                sigma = np.minimum(1.0, scale * seed_spread)
+                cand = np.sqrt(1 - sigma**2) * state + sigma * rng.standard_normal((nc, d))
+                moved = np.arange(nc)
+            else:
+                cand = state + spread * rng.standard_normal((nc, d))
+                keep = rng.random((nc, d)) < np.exp(-0.5 * (cand**2 - state**2))
+                cand = np.where(keep, cand, state)
+                moved = np.flatnonzero(keep.any(axis=1))  # an unmoved point needs no rollout
             if len(moved):
-                g_new, f_new = ls.values(xi[moved])
+                g_new, f_new = ls.values(cand[moved])
                 ok = g_new <= b
                 rows = moved[ok]
-                state[rows], g_state[rows], f_state[rows] = xi[rows], g_new[ok], f_new[ok]
+                state[rows], g_state[rows], f_state[rows] = cand[rows], g_new[ok], f_new[ok]
                 accepted += int(ok.sum())
                 proposed += len(moved)
+                if sampler == "acs":  # toward 44 % kept, in steps shrinking as 1 / sqrt(k)
+                    scale *= math.exp((ok.mean() - _ACS_TARGET) / math.sqrt(k))
             u_c[:, k], g_c[:, k], f_c[:, k] = state, g_state, f_state
         levels.append(
             {
@@ -187,6 +226,7 @@ def subset_simulation(
             "levels": level,
             "n_per_level": n,
             "p0": p0,
+            "sampler": sampler,
             "failures_last_level": n_failed,
             "gamma_last_level": gamma,
             "cov_uncorrelated": float(math.sqrt(sum(x * x for x in deltas))),
