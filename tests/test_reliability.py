@@ -265,6 +265,84 @@ def test_malformed_models_name_the_value(raw, match):
         rel.model_from_dict(raw)
 
 
+THREE = {
+    "mass_scale": {"dist": "lognormal", "mu": 0, "sigma": 0.3},
+    "length_scale": {"dist": "lognormal", "mu": 0, "sigma": 0.2},
+    "shock_amplitude": {"dist": "normal", "mu": 0, "sigma": 2.0},
+}
+
+
+def correlated(*tables):
+    return {"controller": "hntsm", "inputs": THREE, "correlation": list(tables)}
+
+
+def test_a_gaussian_copula_correlates_the_scores_and_keeps_the_marginals():
+    model = rel.model_from_dict(
+        correlated(
+            {"between": ["mass_scale", "length_scale"], "rho": 0.6},
+            {"between": ["shock_amplitude", "mass_scale"], "rho": -0.3},
+        )
+    )
+    ls = rel.PendulumLimitState(model)
+    u = np.random.default_rng(0).standard_normal((40_000, 3))
+    x = ls.physical(u)  # no rollout: the inputs only
+    scores = np.column_stack([np.log(x.mass_scale), np.log(x.length_scale), x.shock_amplitude]) / [
+        0.3,
+        0.2,
+        2.0,
+    ]
+    R = np.corrcoef(scores.T)
+    np.testing.assert_allclose(R, np.asarray(model.correlation), atol=0.015)
+    np.testing.assert_allclose(scores.std(axis=0), 1.0, atol=0.015)  # marginals unchanged
+    # u_1 is the first input's own score (the factor is lower triangular)
+    np.testing.assert_allclose(np.log(x.mass_scale) / 0.3, u[:, 0], rtol=1e-12, atol=1e-14)
+    A = model.mixing
+    np.testing.assert_allclose(A @ A.T, np.asarray(model.correlation), atol=1e-12)
+    assert model.describe()["correlation"][0][1] == 0.6
+    independent = rel.PendulumLimitState(rel.model_from_dict(correlated()))
+    assert independent.model.correlation is None  # no tables: independent, as before
+    np.testing.assert_array_equal(independent.physical(u[:5]).mass_scale, x.mass_scale[:5])
+
+
+def test_a_correlation_of_one_makes_one_score_follow_the_other():
+    model = rel.model_from_dict(correlated({"between": ["mass_scale", "length_scale"], "rho": 1}))
+    x = rel.PendulumLimitState(model).physical(np.random.default_rng(1).standard_normal((50, 3)))
+    np.testing.assert_allclose(np.log(x.length_scale) / 0.2, np.log(x.mass_scale) / 0.3)
+
+
+@pytest.mark.parametrize(
+    "tables,match",
+    [
+        ([{"between": ["mass_scale", "plant.L"], "rho": 0.5}], "'plant.L' is not a random input"),
+        ([{"between": ["mass_scale", "mass_scale"], "rho": 0.5}], "two different inputs"),
+        ([{"between": ["mass_scale"], "rho": 0.5}], "must name two inputs"),
+        ([{"between": ["mass_scale", "length_scale"], "rho": 1.5}], "rho = 1.5"),
+        ([{"between": ["mass_scale", "length_scale"], "rho": "high"}], "rho = 'high'"),
+        ([{"between": ["mass_scale", "length_scale"], "r": 0.5}], "unknown key 'r'"),
+        (
+            [
+                {"between": ["mass_scale", "length_scale"], "rho": 0.5},
+                {"between": ["length_scale", "mass_scale"], "rho": 0.2},
+            ],
+            "given twice",
+        ),
+        (
+            [
+                {"between": ["mass_scale", "length_scale"], "rho": 0.9},
+                {"between": ["mass_scale", "shock_amplitude"], "rho": 0.9},
+                {"between": ["length_scale", "shock_amplitude"], "rho": -0.9},
+            ],
+            "not a correlation matrix",
+        ),
+    ],
+)
+def test_a_malformed_correlation_is_one_line(tables, match):
+    with pytest.raises(BadInput, match=match):
+        rel.model_from_dict(correlated(*tables))
+    with pytest.raises(BadInput, match="correlation"):
+        rel.model_from_dict({**correlated(), "correlation": {"rho": 1}})
+
+
 def test_a_model_reads_its_toml_and_describes_itself(tmp_path):
     f = tmp_path / "m.toml"
     f.write_text(

@@ -92,6 +92,32 @@ def test_is_and_subset_contain_the_rare_closed_form_at_a_small_share_of_mc():
         assert est.rollouts <= 0.02 * mc, (est.method, est.rollouts, mc)
 
 
+def test_two_masses_correlated_by_one_are_the_mass_scale_closed_form():
+    """The copula's known answer: cart and pole mass scales, each log-normal, with
+    correlation 1 are one mass scale, so FORM (gradients through the copula's mixing) gives
+    the closed form; independent, the failure is rarer."""
+    sigma = 0.3
+    masses = {
+        n: {"dist": "lognormal", "mu": 0.0, "sigma": sigma}
+        for n in ("cart_mass_scale", "pole_mass_scale")
+    }
+
+    def model(tables):
+        return rel.model_from_dict({"controller": "hntsm", "inputs": masses, "correlation": tables})
+
+    lo, hi = critical()
+    exact = (stats.norm.cdf(-np.log(hi) / sigma), stats.norm.cdf(-np.log(lo) / sigma))
+    one = rel.form(rel.PendulumLimitState(model([{"between": list(masses), "rho": 1.0}])))
+    assert one.p_failure == pytest.approx(np.mean(exact), rel=1e-2)
+    x = one.design_points[0].x
+    assert x["cart_mass_scale"] == pytest.approx(x["pole_mass_scale"], rel=1e-9)
+    assert x["cart_mass_scale"] == pytest.approx(np.sqrt(lo * hi), rel=1e-3)
+    # both masses push toward failure (a z1 + b z2 > c, a, b > 0): apart, the distance is
+    # c / sqrt(a^2 + b^2) > c / (a + b), the distance at correlation 1
+    apart = rel.form(rel.PendulumLimitState(model([])))
+    assert apart.beta > one.beta and apart.p_failure < one.p_failure
+
+
 def test_crude_mc_agrees_with_the_closed_form_and_subset_where_it_can_follow():
     exact = closed_form(SIGMA_COMMON)
     assert 1e-3 < exact[0] < 1e-1

@@ -30,7 +30,7 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.errors import BadInput
-from ipcjax.reliability.model import Limit, ReliabilityModel
+from ipcjax.reliability.model import Limit, ReliabilityModel, mixing_matrix
 from ipcjax.sim.params import SimConfig
 from ipcjax.sweep.population import (
     base_params,
@@ -176,9 +176,9 @@ class PendulumLimitState(LimitState):
         self.continuous = False  # g jumps from the soft margin to the exact one (Limit)
 
     def physical(self, u) -> pd.DataFrame:
-        u = np.atleast_2d(np.asarray(u, float))
+        z = self.model.scores(np.atleast_2d(np.asarray(u, float)))
         return pd.DataFrame(
-            {inp.name: inp.from_normal(u[:, i]) for i, inp in enumerate(self.model.inputs)}
+            {inp.name: inp.from_normal(z[:, i]) for i, inp in enumerate(self.model.inputs)}
         )
 
     def values(self, u):
@@ -210,7 +210,7 @@ class PendulumLimitState(LimitState):
             )
         u = self._points(u)
         config = sim_config(self.design, self.spec)
-        run = _compiled(config, self.model.inputs, self.model.limit, order)
+        run = _compiled(config, self.model.inputs, self.model.limit, order, self.model.correlation)
         key = jax.random.key(self.model.seed)
         params = jax.tree.map(jnp.asarray, self.base)
         outs = [
@@ -231,12 +231,14 @@ class PendulumLimitState(LimitState):
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(config: SimConfig, inputs: tuple, limit: Limit, order: int):
+def _compiled(config: SimConfig, inputs: tuple, limit: Limit, order: int, correlation=None):
     """``run(u (B, d), params, key)``: ``g`` and its first ``order`` derivatives in ``u``,
-    compiled once per structure, inputs, limit and order."""
+    compiled once per structure, inputs, limit, order and correlation (the copula's)."""
+    mixing = None if correlation is None else jnp.asarray(mixing_matrix(correlation, len(inputs)))
 
     def g_of_u(u, params, key):
-        values = {inp.name: inp.from_normal(u[i]) for i, inp in enumerate(inputs)}
+        z = u if mixing is None else mixing @ u  # the inputs' normal scores
+        values = {inp.name: inp.from_normal(z[i]) for i, inp in enumerate(inputs)}
         p = space.update(params, values)  # the limits may be random inputs too
         m = metrics_of(config, p, key)
         m = {k: m[k] for k in limit.metrics}

@@ -20,8 +20,20 @@ table per random input, each a distribution of :class:`~ipcjax.uncertain.Uncerta
     mu = 0.0
     sigma = 2.0
 
-The inputs are independent (no copula yet); the reliability methods work in the standard-
-normal coordinates ``u`` of :meth:`~ipcjax.uncertain.Uncertain.from_normal`.
+The inputs are independent unless ``[[correlation]]`` tables join them by a Gaussian
+copula (the Nataf model)::
+
+    [[correlation]]
+    between = ["mass_scale", "length_scale"]
+    rho = 0.5                  # correlation of their normal scores (of the logs here)
+
+``rho`` is the correlation of the inputs' *normal scores* ``z_i = Phi^-1(F_i(x_i))`` (for a
+log-normal input, of ``log(x)``), not of the values themselves; the marginals stay as
+given. The reliability methods work in independent standard-normal coordinates ``u``,
+``z = A u`` with ``A`` the lower Cholesky factor of the correlation matrix (``A = I``
+without correlations), and ``x_i = F_i^-1(Phi(z_i))``: ``u_1`` is the first input's
+score, ``u_k`` the part of the ``k``-th input's score the earlier ones do not explain (so
+FORM's importance factors are in that order).
 """
 
 from __future__ import annotations
@@ -32,14 +44,24 @@ import re
 from pathlib import Path
 from typing import ClassVar
 
+import numpy as np
+
 from ipcjax import space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sweep.design import SweepDesign, design_from_dict, flatten_tables
-from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table
+from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
-__all__ = ["RandomInput", "Limit", "ReliabilityModel", "load_model", "model_from_dict"]
+__all__ = [
+    "RandomInput",
+    "Limit",
+    "ReliabilityModel",
+    "correlation_matrix",
+    "mixing_matrix",
+    "load_model",
+    "model_from_dict",
+]
 
 _LIMIT = re.compile(r"^\s*([A-Za-z_][\w.]*)\s*([<>])\s*(\S+)\s*$")
 
@@ -152,19 +174,26 @@ class ReliabilityModel:
     """Random inputs, the fixed settings of the rollouts, and the limit state.
 
     Attributes:
-        inputs: the random inputs (independent), each a :class:`RandomInput`.
+        inputs: the random inputs, each a :class:`RandomInput`.
         design: the fixed settings: a one-controller :class:`SweepDesign` without axes
             (scenario, horizon, ``dt``, fixed values, gains, options, ``dtype``); its
             ``first_seed`` is the ELM seed.
         limit: the :class:`Limit`.
+        correlation: the Gaussian copula's correlation matrix of the inputs' normal
+            scores, in the inputs' order (module docstring); None: independent.
     """
 
     inputs: tuple[RandomInput, ...]
     design: SweepDesign
     limit: Limit = Limit()
+    correlation: tuple[tuple[float, ...], ...] | None = None  # of the normal scores
 
     def __post_init__(self):
         object.__setattr__(self, "inputs", tuple(self.inputs))
+        if self.correlation is not None:
+            R = np.asarray(self.correlation, float)
+            _check_correlation(R, [i.name for i in self.inputs])
+            object.__setattr__(self, "correlation", tuple(map(tuple, R.tolist())))
         if not self.inputs:
             raise BadInput("inputs: name at least one random input ([inputs.NAME] with dist)")
         names = [i.name for i in self.inputs]
@@ -186,6 +215,18 @@ class ReliabilityModel:
         return self.design.structures()[0]
 
     @property
+    def mixing(self) -> np.ndarray:
+        """``A`` (d, d), lower triangular: the normal scores are ``z = A u``."""
+        return mixing_matrix(self.correlation, len(self.inputs))
+
+    def scores(self, u):
+        """The inputs' normal scores ``z = A u`` of points ``u`` (..., d); numpy or traced
+        (``jax.numpy`` arrays stay traced)."""
+        if self.correlation is None:
+            return u
+        return u @ self.mixing.T
+
+    @property
     def names(self) -> tuple[str, ...]:
         return tuple(i.name for i in self.inputs)
 
@@ -205,6 +246,7 @@ class ReliabilityModel:
             "seed": d.first_seed,
             "set": dict(d.values),
             "limit": self.limit.text,
+            **({"correlation": [list(r) for r in self.correlation]} if self.correlation else {}),
             "inputs": {
                 i.name: {
                     k: v
@@ -214,6 +256,75 @@ class ReliabilityModel:
                 for i in self.inputs
             },
         }
+
+
+def mixing_matrix(correlation, d: int) -> np.ndarray:
+    """Lower ``A`` (d, d) with ``A A^T = R`` for the correlation matrix ``R`` (None: the
+    identity), positive *semi*-definite allowed: a column whose pivot is zero (a
+    correlation of +-1) is left zero, that score follows the earlier ones."""
+    if correlation is None:
+        return np.eye(d)
+    R = np.asarray(correlation, float)
+    A = np.zeros((d, d))
+    for j in range(d):
+        pivot = R[j, j] - A[j, :j] @ A[j, :j]
+        if pivot > 1e-12:
+            A[j, j] = math.sqrt(pivot)
+            A[j + 1 :, j] = (R[j + 1 :, j] - A[j + 1 :, :j] @ A[j, :j]) / A[j, j]
+    return A
+
+
+def _check_correlation(R: np.ndarray, names) -> None:
+    d = len(names)
+    if R.shape != (d, d) or not np.all(np.isfinite(R)):
+        raise BadInput(f"correlation: must be a finite {d} x {d} matrix (one row per input)")
+    if not np.allclose(R, R.T, atol=0) or not np.allclose(np.diag(R), 1.0, atol=0):
+        raise BadInput("correlation: must be symmetric with ones on the diagonal")
+    if np.any(np.abs(R) > 1):
+        raise BadInput("correlation: every rho must be in [-1, 1]")
+    low = float(np.linalg.eigvalsh(R)[0])
+    if low < -1e-9:
+        raise BadInput(
+            f"correlation of {', '.join(names)}: not a correlation matrix (an eigenvalue "
+            f"{low:.3g} < 0: the pairs' rho contradict each other)"
+        )
+
+
+def correlation_matrix(tables, names) -> tuple[tuple[float, ...], ...] | None:
+    """The matrix of ``[[correlation]]`` tables (``between = [A, B]``, ``rho``) over the
+    inputs ``names``; None when there are none."""
+    if tables is None or tables == []:
+        return None
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise BadInput("correlation: must be [[correlation]] tables (between = [A, B], rho)")
+    R = np.eye(len(names))
+    seen = set()
+    for t in tables:
+        unknown = set(t) - {"between", "rho"}
+        if unknown:
+            raise BadInput(
+                f"correlation: unknown key {sorted(unknown)[0]!r} (a table has between, rho)"
+            )
+        pair, rho = t.get("between"), t.get("rho")
+        if not (
+            isinstance(pair, list) and len(pair) == 2 and all(isinstance(n, str) for n in pair)
+        ):
+            raise BadInput(f"correlation: between = {pair!r}: must name two inputs")
+        for n in pair:
+            if n not in names:
+                raise BadInput(
+                    f"correlation: {n!r} is not a random input (inputs: {', '.join(names)})"
+                )
+        a, b = (names.index(n) for n in pair)
+        if a == b:
+            raise BadInput(f"correlation: between = {pair!r}: two different inputs")
+        if frozenset(pair) in seen:
+            raise BadInput(f"correlation: {pair[0]} and {pair[1]} are given twice")
+        seen.add(frozenset(pair))
+        if not (is_number(rho) and -1 <= float(rho) <= 1):
+            raise BadInput(f"correlation {pair[0]} - {pair[1]}: rho = {rho!r}: must be in [-1, 1]")
+        R[a, b] = R[b, a] = float(rho)
+    return tuple(map(tuple, R.tolist()))
 
 
 _MODEL_KEYS = {
@@ -229,6 +340,7 @@ _MODEL_KEYS = {
     "seed",
     "limit",
     "inputs",
+    "correlation",
     "allow_implausible",
 }
 
@@ -249,7 +361,9 @@ def model_from_dict(raw: dict, base: Path | None = None, where: str = "model") -
         raise BadInput(f'{where}: name the controller (controller = "...")')
     seed = raw.get("seed", 0)
     design_raw = {
-        k: v for k, v in raw.items() if k not in ("controller", "seed", "limit", "inputs")
+        k: v
+        for k, v in raw.items()
+        if k not in ("controller", "seed", "limit", "inputs", "correlation")
     }
     design_raw.update(controllers=[controller], seeds=1, first_seed=seed)
     # the tails of a distribution reach values outside a name's plausible range (a mass
@@ -268,8 +382,12 @@ def model_from_dict(raw: dict, base: Path | None = None, where: str = "model") -
         )
         for n, spec in flat.items()
     ]
+    names = [i.name for i in inputs]
     return ReliabilityModel(
-        inputs=tuple(inputs), design=design, limit=Limit.parse(raw.get("limit", "failure"))
+        inputs=tuple(inputs),
+        design=design,
+        limit=Limit.parse(raw.get("limit", "failure")),
+        correlation=correlation_matrix(raw.get("correlation"), names),
     )
 
 
