@@ -281,3 +281,16 @@ def test_a_slider_grid_holds_the_value_so_a_browser_does_not_move_it():
         assert 50 <= (s.max - s.min) / step <= 201, name  # fine enough to drag
     assert _grid(1.001, 1.999, 1.05)[2] == 0.005
     assert _read(9.999999999999998) == 10.0 and _read(0.05032) == 0.05032
+
+
+def test_an_axis_or_a_slider_may_be_given_by_name_alone():
+    s = Session("hntsm", "shock", T=T, axis="shock_amplitude")
+    # the slider's default range around the scenario's 7 N, nine values
+    assert (s.axis.low, s.axis.high, s.axis.size) == (-63.0, 77.0, 9)
+    assert list(s.points.shock_amplitude) == list(np.linspace(-63.0, 77.0, 9))
+    spec = ControllerSpec.of("hntsm")
+    assert list(slider_ranges("gains.k1", spec, ipcjax.space.default_params(spec))) == ["gains.k1"]
+    with pytest.raises(BadInput, match="explore axis = 3"):
+        Session("hntsm", axis=3)
+    with pytest.raises(BadInput, match="needs values"):
+        Session("hntsm", axis=Uncertain("mass_scale", dist="lognormal", mu=0.0, sigma=0.3))

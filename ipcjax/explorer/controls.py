@@ -73,6 +73,8 @@ def slider_ranges(params, spec: ControllerSpec, base: SimParams) -> dict[str, Un
     """``{name: range}`` for the caller's ``params`` (names or ``Uncertain`` ranges; None:
     :func:`default_names`), around their values in ``base``. Names ``spec`` does not have
     (another controller's gains) are left out."""
+    if isinstance(params, str | Uncertain):  # one slider
+        params = (params,)
     wanted = default_names(spec) if params is None else tuple(params)
     out = {}
     for p in wanted:

@@ -30,6 +30,7 @@ from ipcjax import _compiles, space
 from ipcjax.api import build, run_one
 from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
+from ipcjax.explorer.controls import slider_range
 from ipcjax.sim.loop import RolloutResult
 from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.population import evaluate_points, local_devices
@@ -81,8 +82,8 @@ class Session:
             re-trace).
         T, dt: horizon and sample time, s.
         seed: the response's ELM seed (``jax.random.key(seed)``).
-        axis: the strip's axis, an :class:`Uncertain` with values or a range and ``num``
-            (default :data:`DEFAULT_AXIS`).
+        axis: the strip's axis, an :class:`Uncertain` with values or a range and ``num``,
+            or a name (its default slider range, 9 values; default :data:`DEFAULT_AXIS`).
         seeds: ELM seeds per axis value in the strip (``0 .. seeds - 1``); 1 for a
             controller that draws no random features (its rollouts do not depend on it).
     """
@@ -100,6 +101,13 @@ class Session:
     ):
         self.spec = ControllerSpec.of(controller)
         axis = DEFAULT_AXIS if axis is None else axis
+        # Validates the scenario, T and dt once, here, with their one-line messages.
+        self.config, self.base = build(self.spec, scenario, T=T, dt=dt, record=True)
+        if isinstance(axis, str):  # a name: its slider's range, 9 values
+            value = float(space.get(self.base, axis))
+            axis = dataclasses.replace(slider_range(axis, value, self.spec), num=9)
+        if not isinstance(axis, Uncertain):
+            raise BadInput(f"explore axis = {axis!r}: a parameter name or an Uncertain range")
         if axis.size is None:
             raise BadInput(f"explore axis {axis.name}: needs values, or low, high and num")
         space.info(axis.name, self.spec)  # a name this controller lacks fails here
@@ -112,8 +120,6 @@ class Session:
         # value whatever the seed: repeating it would count one rollout several times.
         self.axis, self.seeds = axis, seeds if self.spec.uses_key else 1
         self._seeds_asked = seeds  # for another controller (replace)
-        # Validates the scenario, T and dt once, here, with their one-line messages.
-        self.config, self.base = build(self.spec, scenario, T=T, dt=dt, record=True)
         grid = np.asarray(axis.grid(), float)
         self.points = pd.DataFrame(
             {
