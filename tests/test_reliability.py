@@ -396,3 +396,39 @@ def test_both_curvature_paths_find_a_known_curvature_matrix(how):
     np.testing.assert_allclose(sorted(e.details["curvatures"]), np.linalg.eigvalsh(K), atol=5e-3)
     breitung = stats.norm.sf(beta) / np.sqrt(np.linalg.det(np.eye(2) + beta * K))
     assert e.p_failure == pytest.approx(breitung, rel=5e-3)
+
+
+def _estimate(p, rollouts, ci=None):
+    return rel.Estimate(
+        method="is", p_failure=p, ci=ci or (0.5 * p, 1.5 * p), cost={"rollouts": rollouts}
+    )
+
+
+def test_over_elm_seeds_is_the_mean_with_a_student_interval():
+    ps = [1e-4, 3e-4, 2e-4, 6e-4]
+    e = rel.over_seeds([_estimate(p, 100 + k) for k, p in enumerate(ps)], [5, 6, 7, 8])
+    mean, sem = np.mean(ps), stats.sem(ps)  # scipy's own standard error of the mean
+    lo, hi = stats.t.interval(0.95, len(ps) - 1, loc=mean, scale=sem)
+    assert e.p_failure == pytest.approx(mean, rel=1e-12)
+    assert e.ci == pytest.approx((max(lo, 0.0), hi), rel=1e-12)
+    assert e.rollouts == 406 and e.details["elm_seeds"] == [5, 6, 7, 8]
+    assert [d["p_failure"] for d in e.details["per_seed"]] == ps
+    assert len(e.history) == 4 and e.history[-1][0] == 406
+    assert "ELM seeds 5..8" in e.note
+    one = _estimate(2e-4, 10)
+    assert rel.over_seeds([one], [0]) is one  # one seed: that seed's own estimate
+
+
+def test_elm_seeds_are_refused_where_there_is_nothing_to_average():
+    model = rel.model_from_dict(
+        {
+            "controller": "hntsm",
+            "inputs": {"mass_scale": {"dist": "lognormal", "mu": 0, "sigma": 0.3}},
+        }
+    )
+    with pytest.raises(BadInput, match="draws no random features"):
+        rel.analyse(model, "mc", elm_seeds=2, n=10)
+    with pytest.raises(BadInput, match="elm_seeds = 0"):
+        rel.analyse(model, "mc", elm_seeds=0)
+    with pytest.raises(BadInput, match="no ELM seed"):
+        rel.analyse(linear(), "mc", elm_seeds=2)

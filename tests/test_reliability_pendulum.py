@@ -166,6 +166,8 @@ def test_the_command_line_prints_the_json_the_issue_names(tmp_path):
     assert "beta = " in text.stdout and "mass_scale" in text.stdout
     bad = cli_here("reliability", cfg, "--method", "form", "--n", "100")
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--n 100" in bad.stderr
+    seeds = cli_here("reliability", cfg, "--method", "form", "--elm-seeds", "2")
+    assert seeds.returncode == 2 and "draws no random features" in seeds.stderr
     missing = cli_here("reliability", tmp_path / "none.toml")
     assert missing.returncode == 2 and "no such file" in missing.stderr
     cfg.write_text(
@@ -183,7 +185,14 @@ def test_the_subset_sampler_flag_reaches_the_method():
     from ipcjax.cli.reliability import _options
 
     args = argparse.Namespace(
-        method="subset", n=None, seed=3, p0=0.1, max_levels=4, r_max=8.0, sampler="mma"
+        method="subset",
+        n=None,
+        seed=3,
+        p0=0.1,
+        max_levels=4,
+        r_max=8.0,
+        sampler="mma",
+        elm_seeds=None,
     )
     assert _options(args) == {"n": 2000, "seed": 3, "p0": 0.1, "max_levels": 4, "sampler": "mma"}
 
@@ -294,3 +303,27 @@ def test_a_seed_gives_the_same_estimate_on_one_device_or_two(tmp_path):
         out[devices] = json.loads(r.stdout)
     for key in ("p_failure", "ci", "rollouts", "details"):
         assert out["1"][key] == out["2"][key], key
+
+
+@pytest.mark.slow
+def test_over_elm_seeds_the_mean_of_each_seed_s_closed_form():
+    """The ELM's random features as part of the uncertainty: ELM-HNTSM fails above a
+    critical pendulum length that depends on its seed (bisection of the flag per seed,
+    independent of the reliability code); with a log-normal length the probability over
+    seeds 0..2 is the mean of the three closed forms, which FORM per seed reproduces."""
+    sigma = 0.2
+    crit = critical_values("elm-hntsm", "length_scale", 1.0, 4.0, seeds=3, tolerance=1e-5)
+    assert list(crit.status) == ["boundary"] * 3
+    exact = [stats.norm.cdf(-np.log(np.sqrt(r.lower * r.upper)) / sigma) for r in crit.itertuples()]
+    assert max(exact) > 1.3 * min(exact)  # the seeds differ: there is something to average
+    model = rel.model_from_dict(
+        {
+            "controller": "elm-hntsm",
+            "inputs": {"length_scale": {"dist": "lognormal", "mu": 0.0, "sigma": sigma}},
+        }
+    )
+    e = rel.analyse(model, "form", elm_seeds=3)
+    per_seed = [d["p_failure"] for d in e.details["per_seed"]]
+    np.testing.assert_allclose(per_seed, exact, rtol=1e-2)
+    assert e.p_failure == pytest.approx(np.mean(exact), rel=1e-2)
+    assert e.ci[0] < np.mean(exact) < e.ci[1]

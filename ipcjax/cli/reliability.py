@@ -35,6 +35,13 @@ def add_parser(sub) -> None:
         help="samples: mc 10000, is 1000, subset 2000 per level (FORM/SORM take none)",
     )
     p.add_argument("--seed", type=seed, default=0, help="seed of the random draws")
+    p.add_argument(
+        "--elm-seeds",
+        type=positive_int,
+        default=None,
+        help="average over this many ELM seeds from the model's seed (the random features "
+        "as part of the uncertainty; the interval from the seeds' spread)",
+    )
     p.add_argument("--p0", type=number, default=0.1, help="subset: conditional probability")
     p.add_argument("--max-levels", type=positive_int, default=10, help="subset: levels at most")
     p.add_argument(
@@ -103,10 +110,10 @@ def run(args) -> int:
     model = load_model(args.config)
     options = _options(args)
     start = time.perf_counter()
-    estimate = analyse(model, args.method, **options)
+    estimate = analyse(model, args.method, elm_seeds=args.elm_seeds, **options)
     result = estimate.to_dict(model.names)
     result["model"] = model.describe()
-    result["options"] = options
+    result["options"] = {**options, **({"elm_seeds": args.elm_seeds} if args.elm_seeds else {})}
     result["seconds"] = time.perf_counter() - start
     print(json.dumps(result, indent=2) if args.json else _text(result))
     return 0

@@ -10,7 +10,8 @@ model of uncertainty, with an interval and the rollouts it cost.
   :func:`sorm` (design points by gradient steps), :func:`importance_sampling` (around the
   design points) and :func:`subset_simulation` (Au and Beck);
 - :func:`analyse`: a model (or a limit state) and a method's name in, an estimate out --
-  what ``ipcjax reliability`` runs.
+  what ``ipcjax reliability`` runs; with ``elm_seeds`` the mean over ELM seeds
+  (:func:`~ipcjax.reliability.estimate.over_seeds`).
 
 docs/reliability.md shows them on the six controllers and says how far each can be
 trusted.
@@ -18,8 +19,10 @@ trusted.
 
 from __future__ import annotations
 
+import dataclasses
+
 from ipcjax.errors import BadInput
-from ipcjax.reliability.estimate import DesignPoint, Estimate, clopper_pearson
+from ipcjax.reliability.estimate import DesignPoint, Estimate, clopper_pearson, over_seeds
 from ipcjax.reliability.form import design_points, form, sorm
 from ipcjax.reliability.importance import importance_sampling
 from ipcjax.reliability.limit import FunctionLimitState, LimitState, PendulumLimitState
@@ -39,6 +42,7 @@ __all__ = [
     "Estimate",
     "DesignPoint",
     "clopper_pearson",
+    "over_seeds",
     "design_points",
     "form",
     "sorm",
@@ -65,13 +69,46 @@ METHODS = {
 }
 
 
-def analyse(model: ReliabilityModel | LimitState, method: str = "subset", **options) -> Estimate:
+def analyse(
+    model: ReliabilityModel | LimitState,
+    method: str = "subset",
+    elm_seeds: int | None = None,
+    **options,
+) -> Estimate:
     """The failure probability of ``model`` (or of any limit state) by ``method``, one of
-    :data:`METHODS`; ``options`` go to the method (``n``, ``seed``, ``r_max`` ...)."""
+    :data:`METHODS`; ``options`` go to the method (``n``, ``seed``, ``r_max`` ...).
+
+    ``elm_seeds = K`` makes the ELM's random features part of the uncertainty: the model is
+    analysed at ELM seeds ``model.seed .. model.seed + K - 1`` (each with its own sampling
+    seed, ``seed + k``) and the estimates averaged (:func:`over_seeds`); the limit state
+    stays a deterministic function of the inputs at each seed."""
     if method not in METHODS:
         raise BadInput(f"method = {method!r}: must be one of {', '.join(METHODS)}")
+    if elm_seeds is not None:
+        return _over_elm_seeds(model, method, elm_seeds, options)
     ls = model if isinstance(model, LimitState) else PendulumLimitState(model)
     try:
         return METHODS[method](ls, **options)
     except TypeError as exc:  # an option this method does not take
         raise BadInput(f"method {method}: {exc}") from None
+
+
+def _over_elm_seeds(model, method: str, k, options: dict) -> Estimate:
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise BadInput(f"elm_seeds = {k!r}: must be an integer >= 1")
+    if isinstance(model, LimitState):
+        raise BadInput("elm_seeds: a limit state has no ELM seed; give a ReliabilityModel")
+    if k > 1 and not model.structure.uses_key:
+        raise BadInput(
+            f"elm_seeds = {k}: {model.structure.name} draws no random features, every seed "
+            "is the same rollout; leave elm_seeds out"
+        )
+    seeds = [model.seed + j for j in range(k)]
+    estimates = []
+    for j, s in enumerate(seeds):
+        design = dataclasses.replace(model.design, first_seed=s)
+        opts = dict(options)
+        if method not in ("form", "sorm"):  # independent draws per seed: their spread counts
+            opts["seed"] = options.get("seed", 0) + j
+        estimates.append(analyse(dataclasses.replace(model, design=design), method, **opts))
+    return over_seeds(estimates, seeds)

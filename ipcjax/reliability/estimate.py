@@ -13,7 +13,7 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["Estimate", "DesignPoint", "clopper_pearson", "LEVEL"]
+__all__ = ["Estimate", "DesignPoint", "clopper_pearson", "over_seeds", "LEVEL"]
 
 LEVEL = 0.95  # every interval is a 95 % one
 
@@ -137,3 +137,62 @@ class Estimate:
         d["details"] = self.details
         d["history"] = [list(h) for h in self.history]
         return _clean(d)
+
+
+def over_seeds(estimates, seeds) -> Estimate:
+    """The failure probability over random ELM features: the mean of one estimate per ELM
+    seed (each an estimate of that seed's probability, with its own sampling seed), and a
+    Student-t 95 % interval from their spread, which holds both the seeds' differences and
+    each estimate's own noise (for FORM and SORM, whose values carry no sampling noise,
+    the seeds' differences only). With few seeds and one seed much worse than the others
+    the interval is rough: the spread of a handful of skewed values is itself uncertain.
+
+    Args:
+        estimates: one :class:`Estimate` per seed, all of one method.
+        seeds: the ELM seeds, in the same order.
+    """
+    estimates, seeds = list(estimates), [int(s) for s in seeds]
+    if len(estimates) == 1:
+        return estimates[0]
+    k = len(estimates)
+    ps = np.array([e.p_failure for e in estimates], float)
+    p = float(ps.mean())
+    se = float(ps.std(ddof=1) / math.sqrt(k))
+    half = float(stats.t.ppf(0.5 + LEVEL / 2, k - 1)) * se
+    cost: dict = {}
+    for e in estimates:
+        for key, v in e.cost.items():
+            cost[key] = cost.get(key, 0) + v
+    history, spent = [], 0
+    for j, e in enumerate(estimates, start=1):
+        spent += e.rollouts
+        mean = float(ps[:j].mean())
+        if j == 1:
+            history.append((spent, mean, *e.ci))
+        else:
+            h = float(stats.t.ppf(0.5 + LEVEL / 2, j - 1) * ps[:j].std(ddof=1) / math.sqrt(j))
+            history.append((spent, mean, max(0.0, mean - h), mean + h))
+    notes = sorted({e.note for e in estimates if e.note})
+    return Estimate(
+        method=estimates[0].method,
+        p_failure=p,
+        ci=(max(0.0, p - half), p + half),
+        cov=se / p if p > 0 else None,
+        beta=float(-stats.norm.ppf(p)) if 0 < p < 1 else None,
+        design_points=estimates[0].design_points,
+        history=tuple(history),
+        cost=cost,
+        note="; ".join(
+            [f"mean over ELM seeds {seeds[0]}..{seeds[-1]}: interval from their spread"]
+            + [f"design points of seed {seeds[0]}"] * bool(estimates[0].design_points)
+            + notes
+        ),
+        details={
+            "elm_seeds": seeds,
+            "per_seed": [
+                {"seed": s, "p_failure": e.p_failure, "ci": list(e.ci), "rollouts": e.rollouts}
+                for s, e in zip(seeds, estimates, strict=True)
+            ],
+            "interval": "Student t over the seeds' estimates",
+        },
+    )
