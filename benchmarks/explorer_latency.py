@@ -26,6 +26,7 @@ import numpy as np
 
 import ipcjax
 from ipcjax import _compiles
+from ipcjax.errors import BadInput
 from ipcjax.explorer.app import Explorer
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -100,7 +101,15 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--write", action="store_true", help="write into benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
-    results = [measure(c, args.moves, args.T) for c in args.controllers.split(",")]
+    if args.moves < 1:
+        ap.error(f"--moves {args.moves}: must be >= 1")
+    if not args.T > 0:
+        ap.error(f"--T {args.T:g}: must be > 0 s")
+    try:
+        results = [measure(c, args.moves, args.T) for c in args.controllers.split(",")]
+    except BadInput as exc:
+        print(f"explorer_latency: error: {exc}", file=sys.stderr)
+        return 2
     text = table(results, args.moves, args.T)
     print(text)
     if args.write:

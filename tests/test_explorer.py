@@ -294,3 +294,19 @@ def test_an_axis_or_a_slider_may_be_given_by_name_alone():
         Session("hntsm", axis=3)
     with pytest.raises(BadInput, match="needs values"):
         Session("hntsm", axis=Uncertain("mass_scale", dist="lognormal", mu=0.0, sigma=0.3))
+
+
+def test_the_latency_benchmark_refuses_bad_sizes_in_one_line(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "explorer_latency.py"
+    spec = importlib.util.spec_from_file_location("explorer_latency", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(["--moves", "0"])
+    assert exit_.value.code == 2 and "--moves 0: must be >= 1" in capsys.readouterr().err
+    assert bench.main(["--controllers", "nope", "--moves", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "controller = 'nope'" in err
