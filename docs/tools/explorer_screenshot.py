@@ -19,7 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-from playwright.sync_api import sync_playwright
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:
+    sys.exit("explorer_screenshot: needs playwright and voila: pip install voila playwright")
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,6 +42,10 @@ def main(argv=None) -> int:
         "--write", action="store_true", help="put the browser timing into benchmarks/RESULTS.md"
     )
     args = ap.parse_args(argv)
+    if not Path(args.chromium).exists():
+        ap.error(f"--chromium {args.chromium}: no such browser (apt-get install chromium)")
+    if not Path(args.out).parent.is_dir():
+        ap.error(f"--out {args.out}: no such folder")
     port = free_port()
     server = subprocess.Popen(
         [
