@@ -19,7 +19,6 @@ or a batch (a sweep sets whole columns at once).
 
 from __future__ import annotations
 
-import builtins
 import contextlib
 import contextvars
 import dataclasses
@@ -46,6 +45,7 @@ __all__ = [
     "get",
     "set",
     "update",
+    "sets_of",
     "check_distinct",
     "implausible_allowed",
     "default_params",
@@ -282,13 +282,19 @@ def set(params: SimParams, name: str, value, label: str | None = None) -> SimPar
     return _replace(params, i.path, value)
 
 
+def sets_of(name: str) -> frozenset[str]:
+    """The numbers ``name`` sets: itself, or a derived name's (``mass_scale``: both mass
+    scales). Two names overlap where these meet."""
+    return frozenset(info(name).sets or (name,))
+
+
 def check_distinct(names, labels: Mapping[str, str] | None = None) -> None:
     """Refuse two names that set the same number (``mass_scale`` with
     ``cart_mass_scale``): which one wins would depend on their order.
     ``labels``: name -> what the user typed, for the message."""
     labels = labels or {}
     names = list(names)
-    sets = {n: builtins.set(info(n).sets or (n,)) for n in names}
+    sets = {n: sets_of(n) for n in names}
     for k, a in enumerate(names):
         for b in names[k + 1 :]:
             common = sets[a] & sets[b]

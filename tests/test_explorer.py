@@ -127,7 +127,11 @@ def test_a_slider_move_draws_what_simulate_gives(app):
     u = app.response_figure.lines["u"].get_ydata()
     np.testing.assert_array_equal(u, np.asarray(ref.trajectory.u))
     assert f"{float(ref.metrics.rms_theta):.3g}" in app.response_figure.title.get_text()
-    # the strip ran with the same k1 and shock
+    # the strip ran with the same k1 and shock, and marks the response's mass scale
+    app.set("mass_scale", 2.0)
+    assert app.strip.current == 2.0
+    assert list(app.strip_figure.marks[0].get_xdata()) == [2.0, 2.0]
+    app.set("mass_scale", 1.0)
     point = app.strip.rows.iloc[0]
     one = ipcjax.simulate(
         "hntsm", "shock", T=T, seed=int(point.seed),

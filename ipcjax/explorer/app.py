@@ -268,10 +268,9 @@ class Explorer:
             return
         start = time.perf_counter()
         s = self.session
-        current = self.values.get(s.axis.name, float(space.get(s.params(self.values), s.axis.name)))
         seeds = f"{s.seeds} ELM seed{'s' * (s.seeds != 1)}"
         title = f"{s.spec.label}: {s.axis.size} values of {s.axis.name} \u00d7 {seeds}"
-        self.strip_figure.update(st, current, title)
+        self.strip_figure.update(st, st.current, title)
         self.strip_image.value = self.strip_figure.png()
         self.strip = st
         self.timings.update(strip=st.seconds, strip_draw=time.perf_counter() - start)

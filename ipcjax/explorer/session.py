@@ -67,6 +67,7 @@ class Strip:
     over the survivors ...), from ``rows`` (one per rollout)."""
 
     axis: str
+    current: float  # the axis's value with the other values set (the response's)
     summary: pd.DataFrame
     rows: pd.DataFrame
     seconds: float
@@ -164,8 +165,9 @@ class Session:
     def strip(self, values: Mapping[str, float]) -> Strip:
         """The axis grid times the seeds with the other ``values`` fixed."""
         values = _floats(values)
-        self.params(values)  # refuse bad values with their own message before the batch
-        fixed = {n: v for n, v in values.items() if not _overlaps(n, self.axis.name)}
+        params = self.params(values)  # bad values fail here, with their own message
+        axis = space.sets_of(self.axis.name)
+        fixed = {n: v for n, v in values.items() if not space.sets_of(n) & axis}
         design = SweepDesign(
             controllers=(self.spec.name,),
             scenario=self.scenario,
@@ -180,7 +182,8 @@ class Session:
             seconds = time.perf_counter() - start
         rows["controller"] = self.spec.name
         summary = summarize(rows, by=[self.axis.name]).sort_values(self.axis.name)
-        return Strip(self.axis.name, summary.reset_index(drop=True), rows, seconds, c)
+        current = float(space.get(params, self.axis.name))
+        return Strip(self.axis.name, current, summary.reset_index(drop=True), rows, seconds, c)
 
 
 def _floats(values: Mapping[str, float]) -> dict[str, float]:
@@ -193,9 +196,3 @@ def _floats(values: Mapping[str, float]) -> dict[str, float]:
         except (TypeError, ValueError):
             raise BadInput(f"{name} = {v!r}: must be a number") from None
     return out
-
-
-def _overlaps(a: str, b: str) -> bool:
-    """Whether names ``a`` and ``b`` set a common number (``mass_scale`` and
-    ``cart_mass_scale``)."""
-    return bool(set(space.info(a).sets or (a,)) & set(space.info(b).sets or (b,)))

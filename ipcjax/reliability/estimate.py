@@ -154,31 +154,26 @@ def over_seeds(estimates, seeds) -> Estimate:
     estimates, seeds = list(estimates), [int(s) for s in seeds]
     if len(estimates) == 1:
         return estimates[0]
-    k = len(estimates)
     ps = np.array([e.p_failure for e in estimates], float)
-    p = float(ps.mean())
-    se = float(ps.std(ddof=1) / math.sqrt(k))
-    half = float(stats.t.ppf(0.5 + LEVEL / 2, k - 1)) * se
     cost: dict = {}
     for e in estimates:
         for key, v in e.cost.items():
             cost[key] = cost.get(key, 0) + v
-    history, spent = [], 0
-    for j, e in enumerate(estimates, start=1):
-        spent += e.rollouts
-        mean = float(ps[:j].mean())
-        if j == 1:
-            history.append((spent, mean, *e.ci))
-        else:
-            h = float(stats.t.ppf(0.5 + LEVEL / 2, j - 1) * ps[:j].std(ddof=1) / math.sqrt(j))
-            history.append((spent, mean, max(0.0, mean - h), mean + h))
+    # after each seed: the running mean and its interval (the first seed's own interval)
+    spent = np.cumsum([e.rollouts for e in estimates])
+    history = [(int(spent[0]), float(ps[0]), *estimates[0].ci)] + [
+        (int(spent[j - 1]), *_t_interval(ps[:j])) for j in range(2, len(ps) + 1)
+    ]
+    p, low, high = history[-1][1:]
+    # a reliability index only where the method gives one (FORM, SORM)
+    beta = float(-stats.norm.ppf(p)) if estimates[0].beta is not None and 0 < p < 1 else None
     notes = sorted({e.note for e in estimates if e.note})
     return Estimate(
         method=estimates[0].method,
         p_failure=p,
-        ci=(max(0.0, p - half), p + half),
-        cov=se / p if p > 0 else None,
-        beta=float(-stats.norm.ppf(p)) if 0 < p < 1 else None,
+        ci=(low, high),
+        cov=float(ps.std(ddof=1) / math.sqrt(len(ps)) / p) if p > 0 else None,
+        beta=beta,
         design_points=estimates[0].design_points,
         history=tuple(history),
         cost=cost,
@@ -196,3 +191,10 @@ def over_seeds(estimates, seeds) -> Estimate:
             "interval": "Student t over the seeds' estimates",
         },
     )
+
+
+def _t_interval(ps: np.ndarray) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of ``ps`` and its Student-t interval (low cut at 0)."""
+    mean = float(ps.mean())
+    half = float(stats.t.ppf(0.5 + LEVEL / 2, len(ps) - 1) * ps.std(ddof=1) / math.sqrt(len(ps)))
+    return mean, max(0.0, mean - half), mean + half
