@@ -92,6 +92,9 @@ def test_is_and_subset_contain_the_rare_closed_form_at_a_small_share_of_mc():
         assert est.rollouts <= 0.02 * mc, (est.method, est.rollouts, mc)
 
 
+# Two 2-D FORM searches on the pendulum, about 27 s: with the slow tests, which CI runs too
+# (the default suite measured 8.6-11.5 min on this 2-core machine with it).
+@pytest.mark.slow
 def test_two_masses_correlated_by_one_are_the_mass_scale_closed_form():
     """The copula's known answer: cart and pole mass scales, each log-normal, with
     correlation 1 are one mass scale, so FORM (gradients through the copula's mixing) gives
