@@ -5,9 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import ipcjax
 from ipcjax.control import ControllerSpec, Model, elm, entry, make, registered
 from ipcjax.control.surfaces import terminal_psi
 from ipcjax.model import PlantParams, affine_terms
+from ipcjax.sim import loop
 
 P = PlantParams()
 DT = 1e-3
@@ -112,6 +114,41 @@ def test_elm_features_drawn_from_key_in_spec_ranges():
     assert np.all(s1.beta == 0)
     assert not np.allclose(s1.gamma, s2.gamma)
     np.testing.assert_array_equal(s1.gamma, elm.init(jax.random.key(0), 20).gamma)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_idle_padding_nodes_change_nothing_but_the_arrays_width(dtype):
+    """The controllers store ``elm.padded_nodes`` nodes (24 in float32 for the paper's
+    20): the drawn features are the unpadded ones, the idle nodes' output is exactly 0, so
+    the estimate and the adapted weights of the 20 are those of the unpadded network, and
+    the idle weights stay 0 through a whole ELM-HNFTSM rollout."""
+    n = elm.padded_nodes(20, dtype)
+    assert n % (32 // jnp.dtype(dtype).itemsize) == 0 and 20 <= n < 28
+    key = jax.random.key(5)
+    plain, padded = elm.init(key, 20, 4, dtype), elm.init(key, 20, 4, dtype, n)
+    np.testing.assert_array_equal(padded.gamma[:, :20], plain.gamma)
+    np.testing.assert_array_equal(padded.alpha[:20], plain.alpha)
+    x = jnp.asarray([0.02, -0.1, 0.05, 0.3], dtype)
+    H = elm.hidden(padded, x, 20)
+    assert np.all(H[20:] == 0)
+    np.testing.assert_array_equal(H[:20], elm.hidden(plain, x))
+    beta = jnp.linspace(-1, 1, n, dtype=dtype).at[20:].set(0)
+    tol = 1e-6 if dtype == jnp.float32 else 1e-15
+    np.testing.assert_allclose(
+        elm.estimate(padded._replace(beta=beta), H),
+        elm.estimate(plain._replace(beta=beta[:20]), H[:20]),
+        rtol=tol,
+    )
+    new = elm.update(padded._replace(beta=beta), H, jnp.asarray(3.0, dtype), 1e-3)
+    assert np.all(new.beta[20:] == 0)
+
+    cfg, params = ipcjax.build("elm-hnftsm", "shock", T=0.2, dtype=jnp.dtype(dtype).name)
+    params = loop.cast(cfg, params)
+    carry = jax.lax.fori_loop(
+        0, 200, lambda _, c: loop.step(cfg, params, c)[0], loop.init(cfg, params, key)
+    )
+    assert carry.controller.beta.shape == (n,)
+    assert np.all(carry.controller.beta[20:] == 0) and np.any(carry.controller.beta[:20] != 0)
 
 
 def test_lqr_gain_is_solved_once_in_init():

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ElmState", "init", "hidden", "estimate", "update"]
+__all__ = ["ElmState", "init", "padded_nodes", "hidden", "estimate", "update"]
 
 
 class ElmState(NamedTuple):
@@ -25,18 +25,44 @@ class ElmState(NamedTuple):
     beta: jax.Array  # shape=(N,): output weights beta_hat, start at 0, adapted
 
 
-def init(key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None) -> ElmState:
-    """Draw the features from ``key`` and start ``beta_hat(0) = 0``."""
+def padded_nodes(n_hidden: int, dtype) -> int:
+    """``n_hidden`` rounded up to a whole number of 256-bit vectors of ``dtype`` (8 float32,
+    4 float64): the width at which XLA:CPU vectorises the node loop of a lane block.
+
+    With 20 float32 nodes LLVM chose 4-wide vectors (20 is not a multiple of 8); 24 nodes,
+    4 of them idle, ran the ELM-HNFTSM step faster (docs/performance.md, "Fourth round").
+    """
+    per_vector = 32 // jnp.dtype(dtype).itemsize
+    return -(-n_hidden // per_vector) * per_vector
+
+
+def init(
+    key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None, n_stored: int | None = None
+) -> ElmState:
+    """Draw the features from ``key`` and start ``beta_hat(0) = 0``.
+
+    ``n_stored >= n_hidden`` pads the arrays with idle nodes (weights, bias and
+    ``beta_hat`` zero) after the ``n_hidden`` drawn ones, which do not change with it;
+    :func:`hidden` must then be told ``n_hidden`` so that an idle node's output is 0.
+    """
     dtype = dtype or jnp.result_type(float)
+    n_stored = n_hidden if n_stored is None else n_stored
+    if n_stored < n_hidden:
+        raise ValueError(f"n_stored = {n_stored}: must be at least n_hidden = {n_hidden}")
     k_gamma, k_alpha = jax.random.split(key)
     gamma = jax.random.uniform(k_gamma, (n_hidden, n_inputs), dtype, -1.0, 1.0)
     alpha = jax.random.uniform(k_alpha, (n_hidden,), dtype, 0.0, 1.0)
+    idle = n_stored - n_hidden
+    gamma = jnp.concatenate([gamma, jnp.zeros((idle, n_inputs), dtype)])
+    alpha = jnp.concatenate([alpha, jnp.zeros(idle, dtype)])
     # stored input-major: under vmap each input's N weights are contiguous per rollout
-    return ElmState(gamma.T, alpha, jnp.zeros(n_hidden, dtype))
+    return ElmState(gamma.T, alpha, jnp.zeros(n_stored, dtype))
 
 
-def hidden(state: ElmState, x: jax.Array) -> jax.Array:
-    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``.
+def hidden(state: ElmState, x: jax.Array, n_hidden: int | None = None) -> jax.Array:
+    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``;
+    exactly 0 for the idle nodes past the first ``n_hidden`` (default: none idle), so that
+    they add nothing to :func:`estimate` and their ``beta_hat`` stays 0 in :func:`update`.
 
     The sigmoid is evaluated as ``(1 + tanh(z/2)) / 2``, the same function to a few ulp:
     XLA vectorises ``tanh``, while its ``logistic`` costs about three times as much here.
@@ -44,7 +70,11 @@ def hidden(state: ElmState, x: jax.Array) -> jax.Array:
     z = state.alpha
     for q in range(state.gamma.shape[0]):  # four elementwise adds, left to right
         z = z + state.gamma[q] * x[q]
-    return 0.5 + 0.5 * jnp.tanh(0.5 * z)
+    H = 0.5 + 0.5 * jnp.tanh(0.5 * z)
+    n_stored = H.shape[-1]
+    if n_hidden is None or n_hidden == n_stored:
+        return H
+    return jnp.where(jnp.arange(n_stored) < n_hidden, H, 0.0)
 
 
 def estimate(state: ElmState, H: jax.Array) -> jax.Array:

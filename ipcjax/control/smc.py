@@ -65,7 +65,8 @@ def hierarchical_smc(
         del gains
         if elm_law is None:
             return ()
-        return elm.init(key, n_hidden, 4, model.dt.dtype)
+        dtype = model.dt.dtype
+        return elm.init(key, n_hidden, 4, dtype, elm.padded_nodes(n_hidden, dtype))
 
     def step(gains, model: Model, state, x, t):
         del t
@@ -96,7 +97,7 @@ def hierarchical_smc(
         if elm_law is None:
             return u_smc, state, ControlInfo(S, jnp.zeros_like(S))
 
-        H = elm.hidden(state, x)
+        H = elm.hidden(state, x, n_hidden)
         out = elm.estimate(state, H)
         if elm_law == "lyapunov":
             d_hat = out  # a force (SPEC §5)
