@@ -16,6 +16,12 @@ def pytest_addoption(parser):
     )
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker per core, at most 4 (each worker's JAX makes one host device
+    per core and holds its own compiled programs, about 1 GB)."""
+    return max(1, min(os.cpu_count() or 1, 4))
+
+
 def pytest_collection_modifyitems(config, items):
     """``slow``: minutes in all, CI runs them (``--runslow``). ``heavy``: more of the same
     kind that CI leaves out to stay under its 30 minutes on two cores (``--runheavy``): the

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from inprocess import cli_here
 from scipy import stats
+from timeouts import scaled
 
 from ipcjax import reliability as rel
 from ipcjax.worstcase.boundary import critical_values
@@ -279,7 +280,7 @@ def test_sigterm_stops_a_reliability_run_within_seconds():
     sent = time.monotonic()
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
-    assert p.returncode == 143 and time.monotonic() - sent < 10
+    assert p.returncode == 143 and time.monotonic() - sent < scaled(10)
     assert err.strip().splitlines() == ["ipcjax: interrupted by SIGTERM"]
 
 
