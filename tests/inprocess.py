@@ -25,6 +25,18 @@ def cli(*args, cwd=None, env=None, timeout=300):
     )
 
 
+def run_python(code: str, *args, env=None, timeout=120):
+    """``python -c CODE ARGS`` in a new process, output captured as text (``timeout``
+    seconds before :func:`~timeouts.scaled`)."""
+    return subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=scaled(timeout),
+        env=env,
+    )
+
+
 def cli_here(*args, cwd=None):
     """``ipcjax ARGS`` run in this process (``ipcjax.cli.main``): the same exit status and
     output as :func:`cli`, without a new interpreter and JAX start (3-4 s each). Signal

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from inprocess import cli as run  # a new process, as a user runs it
-from inprocess import cli_here
+from inprocess import cli_here, run_python
 from timeouts import scaled
 
 
@@ -184,8 +184,6 @@ def test_building_the_command_line_imports_no_command_s_own_dependencies():
         "'--severity', 'rms']); "
         "print('ipcjax.worstcase' in sys.modules)"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=scaled(120)
-    )
+    r = run_python(code)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split("\n")[:2] == ["[]", "True"], r.stdout

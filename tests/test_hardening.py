@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from inprocess import cli, cli_here
+from inprocess import cli, cli_here, run_python
 from timeouts import scaled
 
 import ipcjax
@@ -519,9 +519,7 @@ def test_a_study_interrupted_while_it_runs_says_so_in_one_line():
         "    time.sleep(30)\n"
         "raise SystemExit(i.run_interruptibly(main, 'tune_gains'))\n"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=scaled(120)
-    )
+    r = run_python(code)
     assert r.returncode == 143, r.stderr
     assert r.stderr.strip().splitlines() == ["tune_gains: interrupted by SIGTERM"], r.stderr
 
@@ -532,9 +530,7 @@ def test_importing_ipcjax_leaves_the_signal_handlers_as_it_found_them():
         "import ipcjax; b = [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)]; "
         "assert a == b, (a, b); print('same')"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=scaled(120)
-    )
+    r = run_python(code)
     assert r.returncode == 0 and r.stdout.strip() == "same", r.stderr
 
 

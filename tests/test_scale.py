@@ -2,15 +2,13 @@
 streamed final table equals the chunks put together."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from timeouts import scaled
+from inprocess import run_python
 
 from ipcjax.sim.metrics import metric_names
 from ipcjax.sweep.design import design_from_dict
@@ -72,12 +70,7 @@ def test_summarizing_a_million_rollouts_stays_under_the_memory_limit(tmp_path):
         "print('PEAK', int(hwm.split()[1]) * 1024)\n"
         "sys.exit(status)\n"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code, str(tmp_path / "sweep")],
-        capture_output=True,
-        text=True,
-        timeout=scaled(600),
-    )
+    r = run_python(code, tmp_path / "sweep", timeout=600)
     assert r.returncode == 0, r.stderr
     peak = int(r.stdout.split("PEAK ")[1].split()[0])
     assert peak < PEAK_RSS_LIMIT, f"peak RSS {peak / 2**30:.2f} GiB"

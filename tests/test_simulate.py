@@ -397,15 +397,14 @@ def test_import_sets_jax_flags_openly_and_can_leave_them_alone():
     """``import ipcjax`` turns on 64-bit types and one CPU device per core, and says so in
     JAX_SETUP; with IPCJAX_KEEP_JAX_CONFIG=1 it leaves both alone, and a float64 rollout is
     then refused in one line rather than run silently in float32."""
-    import subprocess
-    import sys
+    from inprocess import run_python
 
     code = (
         "import jax, ipcjax; print(ipcjax.JAX_SETUP, jax.config.jax_enable_x64);"
         "\ntry: ipcjax.simulate('hnftsm', T=0.01)\nexcept ValueError as e: print('refused:', e)"
     )
     env = {**os.environ, "IPCJAX_KEEP_JAX_CONFIG": "1"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    out = run_python(code, env=env)
     assert "'x64': 'left to the user'" in out.stdout and " False" in out.stdout, out.stderr
     assert "refused: dtype = 'float64' needs 64-bit types" in out.stdout
     import ipcjax

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
+from inprocess import run_python
 from timeouts import scaled
 
 import ipcjax
@@ -105,13 +106,7 @@ run_sweep(d, sys.argv[1], chunk_size=5, devices=2, quiet=True)
 @pytest.mark.slow  # CI runs the slow tests; the default suite stays under 10 min
 def test_identical_for_one_and_two_host_devices(tmp_path):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    out = subprocess.run(
-        [sys.executable, "-c", _TWO_DEVICE_SCRIPT, str(tmp_path / "two")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=scaled(600),
-    )
+    out = run_python(_TWO_DEVICE_SCRIPT, tmp_path / "two", env=env, timeout=600)
     assert out.returncode == 0, out.stderr
     two, meta = read_rollouts(tmp_path / "two")
     assert meta["versions"]["devices"] == 2
@@ -143,11 +138,7 @@ def test_resume_after_kill_gives_the_same_table_and_recomputes_only_missing(tmp_
         "axes": {"mass_scale": {"values": [1.0, 2.0]}},
     }
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, "-c", _KILL_AFTER_3_CHUNKS, str(out)],
-        capture_output=True,
-        timeout=scaled(600),
-    )
+    proc = run_python(_KILL_AFTER_3_CHUNKS, out, timeout=600)
     assert proc.returncode == -9  # killed by SIGKILL from its own on_chunk hook
     chunks = out / "chunks"
     done_before = {p.name for p in chunks.glob("*.parquet")}
