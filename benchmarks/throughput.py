@@ -28,6 +28,7 @@ machine, the versions and the command, to ``--out``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import re
@@ -202,9 +203,10 @@ def scipy_rate(n=200) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def compile_seconds(controller) -> tuple[float, float, float]:
-    """First sweep (compiles), second sweep of the same structure, and a third with other
-    values: the two later ones must cost the run time only."""
+def compile_seconds(controller) -> tuple[float, float, float, float]:
+    """First sweep (compiles), second sweep of the same structure, a third with other
+    values (the two must cost the run time only), and the compilation of another horizon
+    (a new structure: only its run program compiles, the start program is shared)."""
     d1 = _design(controller, 256, 0.37)
     t = time.perf_counter()
     evaluate(d1, chunk_size=256)
@@ -226,7 +228,14 @@ def compile_seconds(controller) -> tuple[float, float, float]:
     t = time.perf_counter()
     evaluate(d2, chunk_size=256)
     third = time.perf_counter() - t
-    return first - second, second, third
+    d3 = dataclasses.replace(d1, T=0.41)
+    t = time.perf_counter()
+    evaluate(d3, chunk_size=256)
+    horizon = time.perf_counter() - t
+    t = time.perf_counter()
+    evaluate(d3, chunk_size=256)
+    horizon -= time.perf_counter() - t
+    return first - second, second, third, horizon
 
 
 _RSS = """
@@ -421,11 +430,13 @@ def main(argv=None) -> int:
     say("### Compilation, recompilation, host overhead, devices, memory")
     say()
     for c in ("elm-hnftsm", "hnftsm"):
-        comp, again, other = compile_seconds(c)
+        comp, again, other, horizon = compile_seconds(c)
         say(
-            f"- {c}: compilation {comp:.2f} s per structure; the same sweep again "
+            f"- {c}: compilation {comp:.2f} s for the first structure; the same sweep again "
             f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s "
-            "(no recompilation: the compiled runner is cached per structure)."
+            "(no recompilation: the compiled runner is cached per structure); another "
+            f"horizon, a new structure, compiles in {horizon:.2f} s (its start program is "
+            "shared)."
         )
     compute, full = host_overhead(256, 0.1, 1) if args.smoke else host_overhead()
     share = max(full - compute, 0.0) / full

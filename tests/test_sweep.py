@@ -508,3 +508,70 @@ def test_the_gradient_mode_computes_the_rows_the_lane_blocks_compute():
     for name in ("rms_theta", "max_abs_theta", "control_energy"):
         np.testing.assert_allclose(np.asarray(m[name]), rows[name].to_numpy(), rtol=1e-9)
     np.testing.assert_allclose(np.asarray(m.failure_time)[3], rows.failure_time[3], atol=1e-12)
+
+
+def test_a_new_horizon_compiles_only_the_run_program():
+    """The start program (initial carries: the ELM's features) does not depend on ``T``:
+    a sweep with another horizon compiles one program, the one that steps."""
+    from ipcjax import _compiles
+    from ipcjax.sweep import population
+
+    d = SweepDesign(
+        axes=(Axis("mass_scale", 0.8, 1.5, num=3),), controllers=("elm-hntsm",), seeds=2, T=0.21
+    )
+    population.evaluate(d, chunk_size=8)
+    with _compiles.counting() as same:
+        population.evaluate(d, chunk_size=8)
+    starts = population._start_runner.cache_info()
+    with _compiles.counting() as other:
+        population.evaluate(SweepDesign(**{**d.__dict__, "T": 0.23}), chunk_size=8)
+    assert same.compiles == 0
+    assert other.compiles == 1
+    after = population._start_runner.cache_info()
+    assert (after.misses, after.hits) == (starts.misses, starts.hits + 1)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("controller", ["elm-hnftsm", "hnftsm", "lqr"])
+def test_the_start_program_is_compiled_quickly_only_where_its_numbers_cannot_change(
+    controller, dtype
+):
+    """Controllers that declare ``quick_init`` get their start program compiled for speed
+    of compilation on CPU (no LLVM optimisation, no fusion emitters); their initial carries
+    must be the same bits as the default compilation's. The LQR gain is a solve: it keeps
+    XLA's defaults."""
+    from ipcjax.control.registry import make
+    from ipcjax.sim import batch
+
+    config, params = ipcjax.build(controller, "shock", T=0.1, dtype=dtype)
+    quick = batch.start_compiler_options("cpu", make(config.controller))
+    assert (quick != {}) == (controller != "lqr")
+    assert batch.start_compiler_options("cuda", make(config.controller)) == {}
+    lanes = 128
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+
+    def start(options):
+        f = jax.jit(lambda p, k: batch.start_in_lanes(config, p, k, lanes))
+        return f.lower(params, keys).compile(compiler_options=options)(params, keys)
+
+    for a, b in zip(jax.tree.leaves(start({})), jax.tree.leaves(start(quick)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize(("controller", "dtype"), [("elm-hnftsm", "float32"), ("lqr", "float64")])
+def test_two_programs_compute_the_bits_of_one(controller, dtype):
+    """``batch_metrics`` (start program, then run program) against ``metrics_in_lanes``
+    compiled as one program: the same metrics, bit for bit."""
+    from ipcjax import space
+    from ipcjax.sim import batch
+
+    config, params = ipcjax.build(controller, "shock", T=0.3, dtype=dtype)
+    lanes = 128
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    params = space.update(params, {"mass_scale": np.linspace(0.5, 3.0, lanes)})
+    one = jax.jit(batch.metrics_in_lanes, static_argnums=(0, 3))(config, params, keys, lanes)
+    two = batch.batch_metrics(config, params, keys, lanes)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

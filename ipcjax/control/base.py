@@ -54,8 +54,15 @@ class Controller(NamedTuple):
         step: ``(gains, model, state, x, t) -> (u, state, info)``.
         estimates_disturbance: ``info.d_hat`` is an estimate of the matched force
             disturbance, scored by the ``estimation_rms`` metric (SPEC §8).
+        quick_init: ``init`` does no arithmetic whose rounding depends on how XLA compiles
+            it (the ELM's features are hashed integers, scaled once), so the lane-block
+            path may compile it for speed of compilation
+            (:func:`ipcjax.sim.batch.start_compiler_options`). Leave it ``False`` when
+            ``init`` solves equations: compiled that way, the float32 LQR gain moved the
+            rollouts' metrics by up to 1.6e-4.
     """
 
     init: InitFn
     step: StepFn
     estimates_disturbance: bool = False
+    quick_init: bool = False

@@ -107,4 +107,6 @@ def hierarchical_smc(
             rate = gains.eta * gains.psi(0, edot[0]) * jnp.abs(S)  # eq. (41)
         return u_smc - d_hat, elm.update(state, H, rate, model.dt), ControlInfo(S, d_hat)
 
-    return Controller(init=init, step=step, estimates_disturbance=elm_law is not None)
+    return Controller(
+        init=init, step=step, estimates_disturbance=elm_law is not None, quick_init=True
+    )

@@ -16,15 +16,25 @@ go through :func:`ipcjax.sim.loop.rollout`. A single rollout (``ipcjax.simulate`
 that scalar program, width 1, with no padding: its numbers agree with its row in a batch
 to rounding (the two are compiled differently), within the tolerances stated in
 ``tests/test_simulate.py``.
+
+A batch runs as two compiled programs: the start program (:func:`start_in_lanes`, the
+initial carries: the ELM's features, the LQR gain), which does not depend on the horizon
+and is shared by every ``T`` of a structure, and the run program (:func:`run_in_lanes`,
+the steps and the metrics). Their numbers are those of one program
+(:func:`metrics_in_lanes`); the start program of a controller with ``quick_init`` is
+compiled for speed of compilation (:func:`start_compiler_options`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
 import jax.numpy as jnp
 
+from ipcjax.control.base import Controller
+from ipcjax.control.registry import make
 from ipcjax.errors import BadInput
 from ipcjax.sim import loop
 from ipcjax.sim.metrics import Metrics
@@ -35,8 +45,14 @@ __all__ = [
     "default_lanes",
     "batch_size",
     "pad_to_lanes",
+    "block_start",
+    "block_run",
     "block_metrics",
+    "start_in_lanes",
+    "run_in_lanes",
     "metrics_in_lanes",
+    "start_key",
+    "start_compiler_options",
     "batch_metrics",
 ]
 
@@ -66,22 +82,28 @@ def pad_to_lanes(tree, lanes: int):
     return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree)
 
 
-def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:
-    """Metrics of one block of rollouts stepped together (traceable, forward only).
+def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.Carry:
+    """The initial carries of one block of rollouts (traceable).
 
     Args:
-        config: static structure (``record`` must be off).
+        config: static structure.
         params: every leaf with a leading batch axis ``B``.
         keys: PRNG keys, shape ``(B,)``.
     """
-    n = config.n_steps
     params = jax.vmap(functools.partial(loop.cast, config))(params)
     # Initial carries in groups of 128: a controller's init may call LAPACK (the LQR gain),
     # and batched LAPACK calls of 512 or more per device deadlock XLA:CPU when two host
     # devices run them at once (jax 0.10.2); 128 is the width that always ran.
-    carry = jax.lax.map(
+    return jax.lax.map(
         lambda pk: loop.init(config, *pk), (params, keys), batch_size=min(_INIT_GROUP, len(keys))
     )
+
+
+def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metrics:
+    """Metrics of one block of rollouts stepped together from their initial carries
+    (traceable, forward only; ``params`` and ``carry`` with a leading batch axis)."""
+    n = config.n_steps
+    params = jax.vmap(functools.partial(loop.cast, config))(params)
 
     def running(c: loop.Carry):
         k = c.k[0]  # every lane is at the same sample
@@ -94,6 +116,45 @@ def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metr
     return jax.vmap(functools.partial(loop.finish, config))(params, carry)
 
 
+def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:
+    """Metrics of one block of rollouts: :func:`block_start` then :func:`block_run`
+    (traceable, forward only; ``config.record`` must be off)."""
+    return block_run(config, params, block_start(config, params, keys))
+
+
+def _in_blocks(f, lanes: int, *trees):
+    """``f`` over the ``lanes``-wide blocks of batched trees (``lax.map``, one block at a
+    time), the results joined back along the batch axis."""
+    n = batch_size(trees[0])
+    blocks = jax.tree.map(lambda x: x.reshape(n // lanes, lanes, *x.shape[1:]), trees)
+    out = jax.lax.map(lambda b: f(*b), blocks)
+    return jax.tree.map(lambda x: x.reshape(n, *x.shape[2:]), out)
+
+
+def _check_lanes(config: SimConfig, lanes: int | None) -> int:
+    if config.record:
+        raise BadInput("record = True: batches return metrics only (memory flat in T)")
+    return default_lanes() if lanes is None else lanes
+
+
+def start_in_lanes(
+    config: SimConfig, params: SimParams, keys: jax.Array, lanes: int | None = None
+) -> loop.Carry:
+    """The initial carries of a batch whose leading axis is a multiple of ``lanes``
+    (traceable; the first half of :func:`metrics_in_lanes`)."""
+    lanes = _check_lanes(config, lanes)
+    return _in_blocks(functools.partial(block_start, config), lanes, params, keys)
+
+
+def run_in_lanes(
+    config: SimConfig, params: SimParams, carry: loop.Carry, lanes: int | None = None
+) -> Metrics:
+    """The metrics of a batch from its initial carries (traceable; the second half of
+    :func:`metrics_in_lanes`)."""
+    lanes = _check_lanes(config, lanes)
+    return _in_blocks(functools.partial(block_run, config), lanes, params, carry)
+
+
 def metrics_in_lanes(
     config: SimConfig, params: SimParams, keys: jax.Array, lanes: int | None = None
 ) -> Metrics:
@@ -104,25 +165,59 @@ def metrics_in_lanes(
         params: every leaf with a leading batch axis ``B`` (``B % lanes == 0``).
         keys: PRNG keys, shape ``(B,)``.
     """
-    if config.record:
-        raise BadInput("record = True: batches return metrics only (memory flat in T)")
-    lanes = default_lanes() if lanes is None else lanes
-    n = keys.shape[0]
-    blocks = jax.tree.map(lambda x: x.reshape(n // lanes, lanes, *x.shape[1:]), (params, keys))
-    out = jax.lax.map(lambda b: block_metrics(config, *b), blocks)
-    return jax.tree.map(lambda x: x.reshape(n, *x.shape[2:]), out)
+    lanes = _check_lanes(config, lanes)
+    return _in_blocks(functools.partial(block_metrics, config), lanes, params, keys)
 
 
-_jit_metrics_in_lanes = jax.jit(metrics_in_lanes, static_argnums=(0, 3))
+def start_key(config: SimConfig) -> SimConfig:
+    """The part of ``config`` that the initial carries depend on, as a config: the horizon
+    is not part of it, so one compiled start program serves every ``T``."""
+    return dataclasses.replace(config, n_steps=1)
+
+
+# The start program draws the ELM's features (threefry) or solves the LQR gain: it runs once
+# per chunk, a few milliseconds, but at XLA:CPU's default settings the ELM's took about a
+# quarter of an ELM structure's compilation (docs/performance.md, "Fifth round"). Without
+# LLVM optimisation and without the fusion emitters it compiles about 1 s sooner and runs
+# a few milliseconds longer per chunk.
+_QUICK_COMPILE = {
+    "cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+}
+
+
+def start_compiler_options(platform: str, controller: Controller) -> dict:
+    """XLA options for the start program of ``controller`` on ``platform``: compiled for
+    speed of compilation where its ``quick_init`` says its numbers cannot change by it
+    (and only on CPU), the defaults otherwise."""
+    return dict(_QUICK_COMPILE.get(platform, {})) if controller.quick_init else {}
+
+
+@functools.lru_cache(maxsize=64)
+def _start_program(config: SimConfig, lanes: int, platform: str, controller: Controller):
+    # the controller is part of the key: re-registering a name makes a new one
+    return jax.jit(
+        functools.partial(start_in_lanes, config, lanes=lanes),
+        compiler_options=start_compiler_options(platform, controller),
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _run_program(config: SimConfig, lanes: int, controller):
+    del controller
+    return jax.jit(functools.partial(run_in_lanes, config, lanes=lanes))
 
 
 def batch_metrics(
     config: SimConfig, params: SimParams, keys: jax.Array, lanes: int | None = None
 ) -> Metrics:
-    """Metrics of a batch of any size ``B`` (compiled once per config, lanes and padded size;
-    ``lanes`` default: the platform's, :data:`LANES`)."""
+    """Metrics of a batch of any size ``B`` (compiled once per config, lanes and padded size,
+    the start program once per config without its horizon; ``lanes`` default: the
+    platform's, :data:`LANES`)."""
     n = keys.shape[0]
-    lanes = default_lanes() if lanes is None else lanes
+    lanes = _check_lanes(config, lanes)
     padded_params, padded_keys = pad_to_lanes((params, keys), lanes)
-    out = _jit_metrics_in_lanes(config, padded_params, padded_keys, lanes)
+    controller = make(config.controller)
+    start = _start_program(start_key(config), lanes, jax.default_backend(), controller)
+    carry = start(padded_params, padded_keys)
+    out = _run_program(config, lanes, controller)(padded_params, carry)
     return jax.tree.map(lambda x: x[:n], out)
