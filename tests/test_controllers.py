@@ -119,9 +119,10 @@ def test_elm_features_drawn_from_key_in_spec_ranges():
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_idle_padding_nodes_change_nothing_but_the_arrays_width(dtype):
     """The controllers store ``elm.padded_nodes`` nodes (24 in float32 for the paper's
-    20): the drawn features are the unpadded ones, the idle nodes' output is exactly 0, so
-    the estimate and the adapted weights of the 20 are those of the unpadded network, and
-    the idle weights stay 0 through a whole ELM-HNFTSM rollout."""
+    20): the drawn features are the unpadded ones, the idle nodes' output is exactly 0 (by
+    their bias, no mask), so the estimate and the adapted weights of the 20 are those of the
+    unpadded network, and the idle weights stay 0 through ELM-HNFTSM rollouts, one alone
+    and 16 stepped together (vectorised, as in the lane blocks)."""
     n = elm.padded_nodes(20, dtype)
     assert n % (32 // jnp.dtype(dtype).itemsize) == 0 and 20 <= n < 28
     key = jax.random.key(5)
@@ -129,8 +130,9 @@ def test_idle_padding_nodes_change_nothing_but_the_arrays_width(dtype):
     np.testing.assert_array_equal(padded.gamma[:, :20], plain.gamma)
     np.testing.assert_array_equal(padded.alpha[:20], plain.alpha)
     x = jnp.asarray([0.02, -0.1, 0.05, 0.3], dtype)
-    H = elm.hidden(padded, x, 20)
+    H = elm.hidden(padded, x)
     assert np.all(H[20:] == 0)
+    assert np.all(elm.hidden(padded, jnp.full(4, 1e3, dtype))[20:] == 0)
     np.testing.assert_array_equal(H[:20], elm.hidden(plain, x))
     beta = jnp.linspace(-1, 1, n, dtype=dtype).at[20:].set(0)
     tol = 1e-6 if dtype == jnp.float32 else 1e-15
@@ -144,11 +146,17 @@ def test_idle_padding_nodes_change_nothing_but_the_arrays_width(dtype):
 
     cfg, params = ipcjax.build("elm-hnftsm", "shock", T=0.2, dtype=jnp.dtype(dtype).name)
     params = loop.cast(cfg, params)
-    carry = jax.lax.fori_loop(
-        0, 200, lambda _, c: loop.step(cfg, params, c)[0], loop.init(cfg, params, key)
+    steps = jax.jit(
+        lambda k: jax.lax.fori_loop(
+            0, 200, lambda _, c: loop.step(cfg, params, c)[0], loop.init(cfg, params, k)
+        )
     )
-    assert carry.controller.beta.shape == (n,)
-    assert np.all(carry.controller.beta[20:] == 0) and np.any(carry.controller.beta[:20] != 0)
+    beta = steps(key).controller.beta
+    assert beta.shape == (n,)
+    assert np.all(beta[20:] == 0) and np.any(beta[:20] != 0)
+    betas = jax.vmap(steps)(jax.random.split(key, 16)).controller.beta
+    assert betas.shape == (16, n)
+    assert np.all(betas[:, 20:] == 0) and np.all(np.any(betas[:, :20] != 0, axis=1))
 
 
 def test_lqr_gain_is_solved_once_in_init():

@@ -14,7 +14,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ElmState", "init", "padded_nodes", "hidden", "estimate", "update"]
+__all__ = ["ElmState", "IDLE_BIAS", "init", "padded_nodes", "hidden", "estimate", "update"]
+
+# The bias of an idle node. With zero weights its sigmoid is (1 + tanh(-5 000)) / 2, and
+# XLA's tanh is exactly -1 below about -8 in float32 and -20 in float64: the output is
+# exactly 0, so the node adds nothing to the estimate and its beta_hat stays 0 (tested),
+# and no kernel that reads H has to mask it (float32 ELM-HNFTSM ran 4-5 % faster than with
+# the mask, docs/performance.md, "Fifth round"). Its gradient, 1 - tanh^2, is exactly 0 too.
+IDLE_BIAS = -1.0e4
 
 
 class ElmState(NamedTuple):
@@ -41,9 +48,9 @@ def init(
 ) -> ElmState:
     """Draw the features from ``key`` and start ``beta_hat(0) = 0``.
 
-    ``n_stored >= n_hidden`` pads the arrays with idle nodes (weights, bias and
-    ``beta_hat`` zero) after the ``n_hidden`` drawn ones, which do not change with it;
-    :func:`hidden` must then be told ``n_hidden`` so that an idle node's output is 0.
+    ``n_stored >= n_hidden`` pads the arrays with idle nodes after the ``n_hidden`` drawn
+    ones, which do not change with it: zero weights, ``beta_hat`` zero and the bias
+    :data:`IDLE_BIAS`, so that an idle node's output is exactly 0 without a mask.
     """
     dtype = dtype or jnp.result_type(float)
     n_stored = n_hidden if n_stored is None else n_stored
@@ -54,15 +61,14 @@ def init(
     alpha = jax.random.uniform(k_alpha, (n_hidden,), dtype, 0.0, 1.0)
     idle = n_stored - n_hidden
     gamma = jnp.concatenate([gamma, jnp.zeros((idle, n_inputs), dtype)])
-    alpha = jnp.concatenate([alpha, jnp.zeros(idle, dtype)])
+    alpha = jnp.concatenate([alpha, jnp.full(idle, IDLE_BIAS, dtype)])
     # stored input-major: under vmap each input's N weights are contiguous per rollout
     return ElmState(gamma.T, alpha, jnp.zeros(n_stored, dtype))
 
 
-def hidden(state: ElmState, x: jax.Array, n_hidden: int | None = None) -> jax.Array:
+def hidden(state: ElmState, x: jax.Array) -> jax.Array:
     """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``;
-    exactly 0 for the idle nodes past the first ``n_hidden`` (default: none idle), so that
-    they add nothing to :func:`estimate` and their ``beta_hat`` stays 0 in :func:`update`.
+    exactly 0 for idle nodes (:data:`IDLE_BIAS`).
 
     The sigmoid is evaluated as ``(1 + tanh(z/2)) / 2``, the same function to a few ulp:
     XLA vectorises ``tanh``, while its ``logistic`` costs about three times as much here.
@@ -70,11 +76,7 @@ def hidden(state: ElmState, x: jax.Array, n_hidden: int | None = None) -> jax.Ar
     z = state.alpha
     for q in range(state.gamma.shape[0]):  # four elementwise adds, left to right
         z = z + state.gamma[q] * x[q]
-    H = 0.5 + 0.5 * jnp.tanh(0.5 * z)
-    n_stored = H.shape[-1]
-    if n_hidden is None or n_hidden == n_stored:
-        return H
-    return jnp.where(jnp.arange(n_stored) < n_hidden, H, 0.0)
+    return 0.5 + 0.5 * jnp.tanh(0.5 * z)
 
 
 def estimate(state: ElmState, H: jax.Array) -> jax.Array:

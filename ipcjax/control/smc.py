@@ -97,7 +97,7 @@ def hierarchical_smc(
         if elm_law is None:
             return u_smc, state, ControlInfo(S, jnp.zeros_like(S))
 
-        H = elm.hidden(state, x, n_hidden)
+        H = elm.hidden(state, x)
         out = elm.estimate(state, H)
         if elm_law == "lyapunov":
             d_hat = out  # a force (SPEC §5)
