@@ -542,11 +542,12 @@ def test_the_start_program_is_compiled_quickly_only_where_its_numbers_cannot_cha
     XLA's defaults."""
     from ipcjax.control.registry import make
     from ipcjax.sim import batch
+    from ipcjax.sim.compile_options import start_compiler_options
 
     config, params = ipcjax.build(controller, "shock", T=0.1, dtype=dtype)
-    quick = batch.start_compiler_options("cpu", make(config.controller))
+    quick = start_compiler_options("cpu", make(config.controller))
     assert (quick != {}) == (controller != "lqr")
-    assert batch.start_compiler_options("cuda", make(config.controller)) == {}
+    assert start_compiler_options("cuda", make(config.controller)) == {}
     lanes = 128
     keys = jax.vmap(jax.random.key)(np.arange(lanes))
     params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
@@ -575,3 +576,13 @@ def test_two_programs_compute_the_bits_of_one(controller, dtype):
     two = batch.batch_metrics(config, params, keys, lanes)
     for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_compiler_options_this_jaxlib_does_not_know_are_dropped():
+    """``pyproject.toml`` allows any jax from 0.4.30, and XLA's options come and go: an
+    unknown one must be dropped, not passed on to fail every sweep."""
+    from ipcjax.sim.compile_options import known, run_compiler_options
+
+    assert known({"xla_no_such_option_in_any_jaxlib": 1}) == {}
+    assert known({"xla_backend_optimization_level": 0}) == {"xla_backend_optimization_level": 0}
+    assert run_compiler_options("tpu") == {}

@@ -22,7 +22,7 @@ initial carries: the ELM's features, the LQR gain), which does not depend on the
 and is shared by every ``T`` of a structure, and the run program (:func:`run_in_lanes`,
 the steps and the metrics). Their numbers are those of one program
 (:func:`metrics_in_lanes`); the start program of a controller with ``quick_init`` is
-compiled for speed of compilation (:func:`start_compiler_options`).
+compiled for speed of compilation (:mod:`ipcjax.sim.compile_options`).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from ipcjax.control.base import Controller
 from ipcjax.control.registry import make
 from ipcjax.errors import BadInput
 from ipcjax.sim import loop
+from ipcjax.sim.compile_options import run_compiler_options, start_compiler_options
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams
 
@@ -52,7 +53,6 @@ __all__ = [
     "run_in_lanes",
     "metrics_in_lanes",
     "start_key",
-    "start_compiler_options",
     "batch_metrics",
 ]
 
@@ -175,23 +175,6 @@ def start_key(config: SimConfig) -> SimConfig:
     return dataclasses.replace(config, n_steps=1)
 
 
-# The start program draws the ELM's features (threefry) or solves the LQR gain: it runs once
-# per chunk, a few milliseconds, but at XLA:CPU's default settings the ELM's took about a
-# quarter of an ELM structure's compilation (docs/performance.md, "Fifth round"). Without
-# LLVM optimisation and without the fusion emitters it compiles about 1 s sooner and runs
-# a few milliseconds longer per chunk.
-_QUICK_COMPILE = {
-    "cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-}
-
-
-def start_compiler_options(platform: str, controller: Controller) -> dict:
-    """XLA options for the start program of ``controller`` on ``platform``: compiled for
-    speed of compilation where its ``quick_init`` says its numbers cannot change by it
-    (and only on CPU), the defaults otherwise."""
-    return dict(_QUICK_COMPILE.get(platform, {})) if controller.quick_init else {}
-
-
 @functools.lru_cache(maxsize=64)
 def _start_program(config: SimConfig, lanes: int, platform: str, controller: Controller):
     # the controller is part of the key: re-registering a name makes a new one
@@ -202,9 +185,12 @@ def _start_program(config: SimConfig, lanes: int, platform: str, controller: Con
 
 
 @functools.lru_cache(maxsize=64)
-def _run_program(config: SimConfig, lanes: int, controller):
+def _run_program(config: SimConfig, lanes: int, platform: str, controller):
     del controller
-    return jax.jit(functools.partial(run_in_lanes, config, lanes=lanes))
+    return jax.jit(
+        functools.partial(run_in_lanes, config, lanes=lanes),
+        compiler_options=run_compiler_options(platform),
+    )
 
 
 def batch_metrics(
@@ -216,8 +202,8 @@ def batch_metrics(
     n = keys.shape[0]
     lanes = _check_lanes(config, lanes)
     padded_params, padded_keys = pad_to_lanes((params, keys), lanes)
-    controller = make(config.controller)
-    start = _start_program(start_key(config), lanes, jax.default_backend(), controller)
+    controller, platform = make(config.controller), jax.default_backend()
+    start = _start_program(start_key(config), lanes, platform, controller)
     carry = start(padded_params, padded_keys)
-    out = _run_program(config, lanes, controller)(padded_params, carry)
+    out = _run_program(config, lanes, platform, controller)(padded_params, carry)
     return jax.tree.map(lambda x: x[:n], out)

@@ -46,10 +46,10 @@ from ipcjax.sim.batch import (
     default_lanes,
     pad_to_lanes,
     run_in_lanes,
-    start_compiler_options,
     start_in_lanes,
     start_key,
 )
+from ipcjax.sim.compile_options import run_compiler_options, start_compiler_options
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
@@ -121,7 +121,7 @@ def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:
 
     Two compiled functions, each kept for the life of the process: the start program (the
     initial carries: ELM features, LQR gain; one per structure without its horizon, compiled
-    for speed of compilation, :func:`ipcjax.sim.batch.start_compiler_options`) and the run
+    for speed of compilation, :mod:`ipcjax.sim.compile_options`) and the run
     program (the steps and metrics; one per structure). A second sweep of the same
     structure (a notebook does this all the time) compiles nothing, and one with another
     horizon only the run program.
@@ -159,7 +159,11 @@ def _start_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> 
 @functools.lru_cache(maxsize=64)
 def _run_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> Callable:
     del controller
-    return _sharded(lambda params, carry: run_in_lanes(config, params, carry, lanes), devices)
+    return _sharded(
+        lambda params, carry: run_in_lanes(config, params, carry, lanes),
+        devices,
+        compiler_options=run_compiler_options(devices[0].platform),
+    )
 
 
 def metrics_frame(m, n, surrogates: bool) -> pd.DataFrame:

@@ -1,0 +1,54 @@
+"""XLA compiler options of the lane-block programs, per platform (docs/performance.md,
+"Fifth round").
+
+- The start program (initial carries) of a controller with ``quick_init`` is compiled for
+  speed of compilation on CPU: without LLVM optimisation and without the fusion emitters
+  it compiles about 1 s sooner and runs a few milliseconds longer per chunk.
+- The run program (steps and metrics) is compiled without XLA:CPU's YNNPACK fusions: the
+  one it formed, the ELM's output ``H . beta`` (a multiply and a row sum over the nodes of
+  each lane), ran slower than XLA's own loop.
+
+Every option is an XLA ``DebugOptions`` field, and such fields come and go between jaxlib
+releases (``pyproject.toml`` allows any jax from 0.4.30): an option this jaxlib does not know
+is dropped after one tiny test compilation, not passed on to fail every sweep.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from ipcjax.control.base import Controller
+
+__all__ = ["start_compiler_options", "run_compiler_options", "known"]
+
+_QUICK_START = {"cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}}
+_RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": ""}}
+
+
+@functools.cache
+def _knows(name: str, value) -> bool:
+    try:
+        jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(compiler_options={name: value})
+    except Exception:  # an unknown option: XLA names it in its own error type
+        return False
+    return True
+
+
+def known(options: dict) -> dict:
+    """The ``options`` that this jaxlib's XLA knows (each tried once per process)."""
+    return {name: value for name, value in options.items() if _knows(name, value)}
+
+
+def start_compiler_options(platform: str, controller: Controller) -> dict:
+    """XLA options for the start program of ``controller`` on ``platform``: compiled for
+    speed of compilation where its ``quick_init`` says its numbers cannot change by it
+    (and only on CPU), the defaults otherwise."""
+    return known(_QUICK_START.get(platform, {})) if controller.quick_init else {}
+
+
+def run_compiler_options(platform: str) -> dict:
+    """XLA options for the run program on ``platform``."""
+    return known(_RUN.get(platform, {}))
