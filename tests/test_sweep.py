@@ -514,6 +514,7 @@ def test_a_new_horizon_compiles_only_the_run_program():
     """The start program (initial carries: the ELM's features) does not depend on ``T``:
     a sweep with another horizon compiles one program, the one that steps."""
     from ipcjax import _compiles
+    from ipcjax.sim import batch
     from ipcjax.sweep import population
 
     d = SweepDesign(
@@ -522,12 +523,12 @@ def test_a_new_horizon_compiles_only_the_run_program():
     population.evaluate(d, chunk_size=8)
     with _compiles.counting() as same:
         population.evaluate(d, chunk_size=8)
-    starts = population._start_runner.cache_info()
+    starts = batch._start_program.cache_info()
     with _compiles.counting() as other:
         population.evaluate(SweepDesign(**{**d.__dict__, "T": 0.23}), chunk_size=8)
     assert same.compiles == 0
     assert other.compiles == 1
-    after = population._start_runner.cache_info()
+    after = batch._start_program.cache_info()
     assert (after.misses, after.hits) == (starts.misses, starts.hits + 1)
 
 

@@ -32,6 +32,8 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 from ipcjax.control.base import Controller
 from ipcjax.control.registry import make
@@ -53,6 +55,7 @@ __all__ = [
     "run_in_lanes",
     "metrics_in_lanes",
     "start_key",
+    "lane_runner",
     "batch_metrics",
 ]
 
@@ -175,22 +178,53 @@ def start_key(config: SimConfig) -> SimConfig:
     return dataclasses.replace(config, n_steps=1)
 
 
+def _compiled(f, devices: tuple | None, options: dict):
+    """``f(params, x)`` jitted with XLA ``options``: on the default device (``devices``
+    None), or under ``shard_map`` with every input and output split along the batch axis
+    over ``devices``."""
+    if devices is not None:
+        mesh = Mesh(np.asarray(devices), ("batch",))
+        spec = PartitionSpec("batch")
+        # check_vma=False: the carries start from constants (zeros) and become per-device
+        # values; every input and output is split along the batch axis, so nothing is
+        # replicated.
+        f = jax.shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+    return jax.jit(f, compiler_options=options)
+
+
+def _platform(devices: tuple | None) -> str:
+    return devices[0].platform if devices else jax.default_backend()
+
+
+# The controller is part of each key: re-registering a name makes a new one.
 @functools.lru_cache(maxsize=64)
-def _start_program(config: SimConfig, lanes: int, platform: str, controller: Controller):
-    # the controller is part of the key: re-registering a name makes a new one
-    return jax.jit(
-        functools.partial(start_in_lanes, config, lanes=lanes),
-        compiler_options=start_compiler_options(platform, controller),
+def _start_program(config: SimConfig, lanes: int, devices: tuple | None, controller: Controller):
+    return _compiled(
+        lambda params, keys: start_in_lanes(config, params, keys, lanes),
+        devices,
+        start_compiler_options(_platform(devices), controller),
     )
 
 
 @functools.lru_cache(maxsize=64)
-def _run_program(config: SimConfig, lanes: int, platform: str, controller):
+def _run_program(config: SimConfig, lanes: int, devices: tuple | None, controller: Controller):
     del controller
-    return jax.jit(
-        functools.partial(run_in_lanes, config, lanes=lanes),
-        compiler_options=run_compiler_options(platform),
+    return _compiled(
+        lambda params, carry: run_in_lanes(config, params, carry, lanes),
+        devices,
+        run_compiler_options(_platform(devices)),
     )
+
+
+def lane_runner(config: SimConfig, lanes: int, devices: tuple | None = None):
+    """``run(params, keys) -> Metrics`` for batches of a multiple of ``lanes`` (times
+    ``len(devices)``): the start program, then the run program, each compiled once and kept
+    for the life of the process (the start program once per structure without its
+    horizon). ``devices``: shard the batch over them; default: the default device."""
+    controller = make(config.controller)
+    start = _start_program(start_key(config), lanes, devices, controller)
+    run = _run_program(config, lanes, devices, controller)
+    return lambda params, keys: run(params, start(params, keys))
 
 
 def batch_metrics(
@@ -202,8 +236,5 @@ def batch_metrics(
     n = keys.shape[0]
     lanes = _check_lanes(config, lanes)
     padded_params, padded_keys = pad_to_lanes((params, keys), lanes)
-    controller, platform = make(config.controller), jax.default_backend()
-    start = _start_program(start_key(config), lanes, platform, controller)
-    carry = start(padded_params, padded_keys)
-    out = _run_program(config, lanes, platform, controller)(padded_params, carry)
+    out = lane_runner(config, lanes)(padded_params, padded_keys)
     return jax.tree.map(lambda x: x[:n], out)

@@ -6,8 +6,8 @@ Everything that runs a set of rollouts forward goes through here: a sweep's chun
 baselines and held-out evaluations, the sensitivity analyses, the worst-case confirmations
 and boundaries. A row's numbers do not depend on the chunk it is in or the number of
 devices: every device runs the same compiled lane-block program
-(:func:`ipcjax.sim.batch.start_in_lanes`, then :func:`~ipcjax.sim.batch.run_in_lanes`)
-under ``shard_map`` on a 1-D mesh.
+(:func:`ipcjax.sim.batch.lane_runner`: the start program, then the run program) under
+``shard_map`` on a 1-D mesh.
 
 - :func:`evaluate`: every rollout of a design, in memory;
 - :func:`evaluate_points`: one rollout per row of a table of points on a base design;
@@ -25,7 +25,6 @@ that autodiff can go through. Their metrics agree to rounding (tests/test_simula
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 
 import jax
@@ -33,23 +32,14 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-from jax.sharding import Mesh, PartitionSpec
 
 from ipcjax import space
-from ipcjax.control.registry import ControllerSpec, make
+from ipcjax.control.registry import ControllerSpec
 from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim import metrics as metrics_lib
-from ipcjax.sim.batch import (
-    LANES,
-    default_lanes,
-    pad_to_lanes,
-    run_in_lanes,
-    start_in_lanes,
-    start_key,
-)
-from ipcjax.sim.compile_options import run_compiler_options, start_compiler_options
+from ipcjax.sim.batch import LANES, default_lanes, lane_runner, pad_to_lanes
 from ipcjax.sim.loop import rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
@@ -117,53 +107,14 @@ def metrics_of(config: SimConfig, params: SimParams, key: jax.Array, values=None
 
 
 def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:
-    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``.
+    """``run(params, keys) -> Metrics`` for batches of a multiple of ``len(devices) * lanes``,
+    sharded over ``devices`` (:func:`ipcjax.sim.batch.lane_runner`).
 
-    Two compiled functions, each kept for the life of the process: the start program (the
-    initial carries: ELM features, LQR gain; one per structure without its horizon, compiled
-    for speed of compilation, :mod:`ipcjax.sim.compile_options`) and the run
-    program (the steps and metrics; one per structure). A second sweep of the same
-    structure (a notebook does this all the time) compiles nothing, and one with another
-    horizon only the run program.
+    Its two compiled programs are kept for the life of the process: a second sweep of the
+    same structure (a notebook does this all the time) compiles nothing, and one with
+    another horizon only the run program.
     """
-    # The controller object is part of the key: re-registering a name makes a new one.
-    devices, controller = tuple(devices), make(config.controller)
-    start = _start_runner(start_key(config), devices, lanes, controller)
-    run = _run_runner(config, devices, lanes, controller)
-    return lambda params, keys: run(params, start(params, keys))
-
-
-def _sharded(f, devices: tuple, **jit_options) -> Callable:
-    """``f(params, x)`` jitted under ``shard_map``, every input and output split along the
-    batch axis over ``devices``."""
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    spec = PartitionSpec("batch")
-    # check_vma=False: the carries start from constants (zeros) and become per-device
-    # values; every input and output is split along the batch axis, so nothing is replicated.
-    return jax.jit(
-        jax.shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False),
-        **jit_options,
-    )
-
-
-@functools.lru_cache(maxsize=64)
-def _start_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> Callable:
-    options = start_compiler_options(devices[0].platform, controller)
-    return _sharded(
-        lambda params, keys: start_in_lanes(config, params, keys, lanes),
-        devices,
-        compiler_options=options,
-    )
-
-
-@functools.lru_cache(maxsize=64)
-def _run_runner(config: SimConfig, devices: tuple, lanes: int, controller) -> Callable:
-    del controller
-    return _sharded(
-        lambda params, carry: run_in_lanes(config, params, carry, lanes),
-        devices,
-        compiler_options=run_compiler_options(devices[0].platform),
-    )
+    return lane_runner(config, lanes, tuple(devices))
 
 
 def metrics_frame(m, n, surrogates: bool) -> pd.DataFrame:
