@@ -99,4 +99,17 @@ def update(state: ElmState, H: jax.Array, rate: jax.Array, dt) -> ElmState:
     ``rate`` is ``eta (g1 + mu g2) S`` for the Lyapunov law and ``eta psi1 |S|`` for the
     paper's eq. (41) (see :mod:`ipcjax.control.smc`).
     """
-    return state._replace(beta=state.beta + dt * rate * H)
+    return state._replace(beta=state.beta + dt * _own_kernel(rate) * H)
+
+
+def _own_kernel(x: jax.Array) -> jax.Array:
+    """``x``, bit for bit (``x + 0``; ``-0`` becomes ``+0``, which ``beta_hat`` cannot
+    tell), computed as a reduction so that XLA:CPU gives it a kernel of its own.
+
+    Otherwise XLA fuses the whole control law behind ``rate`` into the ``(lanes, N)``
+    update kernel and computes it once per rollout in scalar code, where its own kernel
+    computes it once per rollout in vector code (float32 ELM-HNFTSM 7.2 -> 9.5-9.7 M
+    steps/s, docs/performance.md, "Sixth round"). XLA keeps no optimisation barrier on
+    the CPU, and it does not fuse a reduction into a later elementwise kernel.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)

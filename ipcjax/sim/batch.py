@@ -107,16 +107,50 @@ def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metric
     (traceable, forward only; ``params`` and ``carry`` with a leading batch axis)."""
     n = config.n_steps
     params = jax.vmap(functools.partial(loop.cast, config))(params)
+    by_component = _state_by_component(config)
+    # Every lane is at the same sample, so the block carries one sample index, not one per
+    # lane: XLA converted a per-lane int64 index to the time t_k in every kernel that read
+    # it, and int64 -> float has no AVX2 instruction (those kernels ran at half the
+    # float32 vector width). The numbers are the same: k converts exactly.
+    carry = carry._replace(k=carry.k[0])
+    if by_component:
+        carry = carry._replace(state=tuple(carry.state.T))
+    lanes = jax.tree.map(lambda _: 0, carry)._replace(k=None)
+
+    def rollout_carry(c: loop.Carry) -> loop.Carry:  # what loop.step and loop.finish take
+        return c._replace(state=jnp.stack(c.state)) if by_component else c
+
+    def block_carry(c: loop.Carry) -> loop.Carry:
+        return c._replace(state=tuple(c.state)) if by_component else c
 
     def running(c: loop.Carry):
-        k = c.k[0]  # every lane is at the same sample
-        return (k < n) & ((k == 0) | ~jnp.all(c.failed))
+        return (c.k < n) & ((c.k == 0) | ~jnp.all(c.failed))
 
     def advance(c: loop.Carry):
-        return jax.vmap(lambda p, ci: loop.step(config, p, ci)[0])(params, c)
+        def one(p, ci):
+            return block_carry(loop.step(config, p, rollout_carry(ci))[0])
+
+        return jax.vmap(one, in_axes=(0, lanes), out_axes=lanes)(params, c)
 
     carry = jax.lax.while_loop(running, advance, carry)
-    return jax.vmap(functools.partial(loop.finish, config))(params, carry)
+    finish = functools.partial(loop.finish, config)
+    return jax.vmap(lambda p, ci: finish(p, rollout_carry(ci)), in_axes=(0, lanes))(params, carry)
+
+
+def _state_by_component(config: SimConfig) -> bool:
+    """Whether a block carries the plant state as four lane vectors (``x``, ``xdot``,
+    ``theta``, ``thetadot``) rather than one ``(lanes, 4)`` array: in float32 only.
+
+    A speed choice; the numbers agree to rounding (XLA fuses the two differently). The
+    kernels that read one component of the state (the metrics, the failure test) read it
+    strided from a ``(lanes, 4)`` array, which costs float32's 8-wide vectors more than
+    float64's 4-wide ones; as four vectors, XLA instead fuses the next state's RK4 sum into
+    each of those kernels, which costs float64 more. Measured on the AMD EPYC (one device,
+    1 024 lanes, M steps/s, docs/performance.md, "Sixth round"): float32 ELM-HNFTSM
+    8.4-8.7 -> 9.5-9.7 and HNFTSM 16.2-16.7 -> 18.9-19.8; float64 4.6-4.8 -> 4.4 and
+    9.3-9.6 -> 8.0-8.2.
+    """
+    return jnp.dtype(config.dtype) == jnp.float32
 
 
 def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:

@@ -137,6 +137,37 @@ def _fold_state(config: SimConfig, params: SimParams, acc, alive, t, x):
     return metrics_lib.add_state(acc, config.metrics, sample)
 
 
+def _hold(keep: jax.Array, old: jax.Array, new: jax.Array) -> jax.Array:
+    """``jnp.where(keep, old, new)`` for one leaf of the controller's state (``keep`` a
+    scalar flag), bit for bit and with the same derivative.
+
+    A float array (the ELM's ``beta_hat``) is blended by bit masks instead of a select:
+    XLA:CPU emits a select between arrays under one rollout's flag as a branch per
+    rollout, and LLVM then left the node loop of the whole update kernel scalar
+    (float32 ELM-HNFTSM 8.8 -> 9.5-9.7 M steps/s with the blend, docs/performance.md,
+    "Sixth round").
+    """
+    if new.ndim == 0 or not jnp.issubdtype(new.dtype, jnp.floating):
+        return jnp.where(keep, old, new)
+    return _blend(keep, old, new)
+
+
+@jax.custom_jvp
+def _blend(keep, old, new):
+    bits = jnp.dtype(f"int{8 * new.dtype.itemsize}")
+    mask = -keep.astype(bits)  # all ones where keep
+    old_bits = jax.lax.bitcast_convert_type(old, bits)
+    new_bits = jax.lax.bitcast_convert_type(new, bits)
+    return jax.lax.bitcast_convert_type((old_bits & mask) | (new_bits & ~mask), new.dtype)
+
+
+@_blend.defjvp
+def _blend_jvp(primals, tangents):
+    keep, old, new = primals
+    _, d_old, d_new = tangents
+    return _blend(keep, old, new), jnp.where(keep, d_old, d_new)
+
+
 def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Trajectory | None]:
     """One control sample (the contract at the top of this module); the recorded sample
     too when ``config.record``."""
@@ -173,7 +204,7 @@ def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Tra
     acc = metrics_lib.add_crossing(acc, config.metrics, crossing)  # the maxima count it
     new = Carry(
         state=jnp.where(keep, x, candidate),
-        controller=jax.tree.map(lambda old, new: jnp.where(keep, old, new), carry.controller, ctrl),
+        controller=jax.tree.map(lambda old, new: _hold(keep, old, new), carry.controller, ctrl),
         acc=acc,
         failed=keep,
         failure_time=jnp.where(fails_now, t + dt, carry.failure_time),

@@ -1,0 +1,120 @@
+"""The lane block's rewrites for speed compute what the plain code computes.
+
+Each rewrite (docs/performance.md, "Sixth round") is either exact, and tested bit for bit
+here, or a choice between two fusions of the same arithmetic, and tested to the rounding
+tolerances of tests/test_reference.py with every flag, reason and time identical.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_reference import RTOL, RTOL_FLOAT32
+
+import ipcjax
+from ipcjax import space
+from ipcjax.control.elm import _own_kernel
+from ipcjax.sim import batch, loop
+
+SPECIAL = [0.0, -0.0, 1.5, -2.25, 1e-30, -3e30, np.inf, -np.inf, np.nan]
+
+
+def _bits(x):
+    x = np.asarray(x)
+    return x.view(np.int32 if x.dtype == np.float32 else np.int64)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_hold_is_where_bit_for_bit_and_in_its_derivative(dtype):
+    """``loop._hold`` (a bit-mask blend for float arrays) against ``jnp.where`` for every
+    pair of special values, per rollout under ``vmap`` as in a lane block."""
+    rng = np.random.default_rng(0)
+    old = rng.choice(SPECIAL, size=(64, 24)).astype(dtype)
+    new = rng.choice(SPECIAL, size=(64, 24)).astype(dtype)
+    keep = rng.random(64) < 0.5
+
+    held = jax.vmap(loop._hold)(keep, old, new)
+    plain = jax.vmap(jnp.where)(keep, old, new)
+    assert held.dtype == dtype
+    np.testing.assert_array_equal(_bits(held), _bits(plain))
+    # a scalar leaf and an integer leaf take jnp.where itself
+    np.testing.assert_array_equal(jax.vmap(loop._hold)(keep, old[:, 0], new[:, 0]), plain[:, 0])
+    ints = jax.vmap(loop._hold)(keep, np.zeros((64, 3), np.int32), np.ones((64, 3), np.int32))
+    np.testing.assert_array_equal(ints, np.where(keep[:, None], np.zeros((64, 3)), 1))
+
+    a, b = rng.normal(size=(2, 64, 24)).astype(dtype)
+
+    def loss(hold, a, b):
+        return jnp.sum(jax.vmap(hold)(keep, jnp.sin(a), b**2))
+
+    for g_held, g_plain in zip(
+        jax.grad(lambda a, b: loss(loop._hold, a, b), argnums=(0, 1))(a, b),
+        jax.grad(lambda a, b: loss(jnp.where, a, b), argnums=(0, 1))(a, b),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(g_held, g_plain)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_update_rate_in_its_own_kernel_is_the_rate(dtype):
+    """``elm._own_kernel(x)`` is ``x`` bit for bit (``-0`` becomes ``+0``), also under
+    ``jit`` and ``vmap``, and its derivative is 1."""
+    x = np.array([v for v in SPECIAL if not (v == 0 and np.signbit(v))], dtype)
+    out = jax.jit(jax.vmap(_own_kernel))(x)
+    np.testing.assert_array_equal(_bits(out), _bits(x))
+    assert not np.signbit(_own_kernel(jnp.asarray(-0.0, dtype)))
+    assert jax.grad(lambda v: 3.0 * _own_kernel(v))(jnp.asarray(0.7, dtype)) == 3.0
+
+
+def test_a_block_carries_one_sample_index():
+    """The block's ``while_loop`` carries the sample index once, not once per lane (a
+    per-lane int64 index halved the float32 vector width of every kernel that read t)."""
+    config, params = ipcjax.build("hnftsm", "shock", T=0.01)
+    lanes = 8
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    carry = batch.block_start(config, params, keys)
+    jaxpr = jax.make_jaxpr(lambda p, c: batch.block_run(config, p, c))(params, carry)
+    (loop_eqn,) = [e for e in jaxpr.jaxpr.eqns if e.primitive.name == "while"]
+    ints = [v.aval for v in loop_eqn.outvars if jnp.issubdtype(v.aval.dtype, jnp.integer)]
+    assert [a.shape for a in ints if a.dtype == jnp.int_] == [()]  # k; failure_reason is int32
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("controller", ["hnftsm", "elm-hnftsm"])
+def test_the_two_state_layouts_agree(monkeypatch, controller, dtype):
+    """A block carries the plant state as four lane vectors in float32 and as one
+    ``(lanes, 4)`` array in float64 (``batch._state_by_component``, a speed choice). Each
+    layout, forced in the other precision too, gives the same flags, reasons and times and
+    the continuous metrics to the reference tolerances."""
+    config, params = ipcjax.build(controller, "shock", T=1.5, dtype=dtype, shock_onset=0.2)
+    lanes = 128
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    params = space.update(
+        params,
+        {
+            "length_scale": np.geomspace(0.5, 4.0, lanes),  # the ELM loses long pendulums
+            "mass_scale": np.geomspace(4.0, 0.3, lanes),
+            "shock_amplitude": np.linspace(0.0, 20.0, lanes),
+        },
+    )
+
+    def run(by_component):
+        monkeypatch.setattr(batch, "_state_by_component", lambda config: by_component)
+        # a new function each time: jit's cache would return the other layout's trace
+        return jax.jit(lambda p, k: batch.metrics_in_lanes(config, p, k, lanes))(params, keys)
+
+    a, b = run(True), run(False)
+    assert 0 < int(np.sum(a.failed)) < lanes  # both outcomes are compared
+    rtol = RTOL_FLOAT32 if dtype == "float32" else RTOL
+    for name in a._fields:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        if name in ("failed", "failure_reason", "failure_time") or x.dtype.kind != "f":
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        elif name.startswith("settling_time"):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1.001 * 1e-3, err_msg=name)
+        else:
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=0, err_msg=name)
