@@ -1,5 +1,6 @@
 """Sweeps: designs, the engine's invariances, resume, statistics, the command line."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -532,6 +533,28 @@ def test_a_new_horizon_compiles_only_the_run_program():
     assert (after.misses, after.hits) == (starts.misses, starts.hits + 1)
 
 
+def test_a_new_structure_compiles_its_two_programs_and_nothing_else():
+    """A sweep of a new structure compiles its start and run programs and nothing more: the
+    padding is done on the host and the PRNG keys inside the start program (each eager JAX
+    operation on the way compiled a program of its own, 0.3-0.5 s in all)."""
+    from ipcjax import _compiles
+    from ipcjax.sweep import population
+
+    d = SweepDesign(
+        axes=(Axis("mass_scale", 0.8, 1.5, num=3),), controllers=("elm-hnftsm",), seeds=3, T=0.27
+    )
+    # the process's own first compilations (XLA's options tried once) come before
+    population.evaluate(dataclasses.replace(d, controllers=("hntsm",)), chunk_size=8)
+    with _compiles.counting() as new:
+        rows = population.evaluate(d, chunk_size=8)
+    assert new.compiles == 2
+    # the keys made inside the program are jax.random.key(seed)'s
+    config, params = ipcjax.build("elm-hnftsm", "nominal", T=0.27, mass_scale=0.8)
+    alone = ipcjax.jit_rollout(config, params, jax.random.key(2)).metrics
+    row = rows[(rows.seed == 2) & np.isclose(rows.mass_scale, 0.8)]
+    np.testing.assert_allclose(row.estimation_rms, float(alone.estimation_rms), rtol=1e-9)
+
+
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 @pytest.mark.parametrize("controller", ["elm-hnftsm", "hnftsm", "lqr"])
 def test_the_start_program_is_compiled_quickly_only_where_its_numbers_cannot_change(
@@ -586,4 +609,6 @@ def test_compiler_options_this_jaxlib_does_not_know_are_dropped():
 
     assert known({"xla_no_such_option_in_any_jaxlib": 1}) == {}
     assert known({"xla_backend_optimization_level": 0}) == {"xla_backend_optimization_level": 0}
+    mixed = {"xla_backend_optimization_level": 1, "xla_no_such_option_in_any_jaxlib": 2}
+    assert known(mixed) == {"xla_backend_optimization_level": 1}  # tried one by one then
     assert run_compiler_options("tpu") == {}

@@ -77,12 +77,18 @@ def batch_size(tree) -> int:
 
 
 def pad_to_lanes(tree, lanes: int):
-    """Pad the leading axis to a multiple of ``lanes`` by repeating the last entry."""
+    """Pad the leading axis to a multiple of ``lanes`` by repeating the last entry (NumPy
+    arrays on the host, with NumPy: JAX would compile a program for each operation)."""
     n = batch_size(tree)
     extra = (-n) % lanes
     if extra == 0:
         return tree
-    return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree)
+
+    def pad(x):
+        xp = np if isinstance(x, np.ndarray) else jnp
+        return xp.concatenate([x, xp.repeat(x[-1:], extra, axis=0)])
+
+    return jax.tree.map(pad, tree)
 
 
 def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.Carry:
@@ -91,8 +97,11 @@ def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.C
     Args:
         config: static structure.
         params: every leaf with a leading batch axis ``B``.
-        keys: PRNG keys, shape ``(B,)``.
+        keys: PRNG keys, shape ``(B,)``, or the integer seeds they come from
+            (``jax.random.key(seed)``, computed here: a sweep passes its seeds).
     """
+    if jnp.issubdtype(keys.dtype, jnp.integer):
+        keys = jax.vmap(jax.random.key)(keys)
     params = jax.vmap(functools.partial(loop.cast, config))(params)
     # Initial carries in groups of 128: a controller's init may call LAPACK (the LQR gain),
     # and batched LAPACK calls of 512 or more per device deadlock XLA:CPU when two host
@@ -252,9 +261,10 @@ def _run_program(config: SimConfig, lanes: int, devices: tuple | None, controlle
 
 def lane_runner(config: SimConfig, lanes: int, devices: tuple | None = None):
     """``run(params, keys) -> Metrics`` for batches of a multiple of ``lanes`` (times
-    ``len(devices)``): the start program, then the run program, each compiled once and kept
-    for the life of the process (the start program once per structure without its
-    horizon). ``devices``: shard the batch over them; default: the default device."""
+    ``len(devices)``; ``keys`` PRNG keys or their integer seeds): the start program, then
+    the run program, each compiled once and kept for the life of the process (the start
+    program once per structure without its horizon). ``devices``: shard the batch over
+    them; default: the default device."""
     controller = make(config.controller)
     start = _start_program(start_key(config), lanes, devices, controller)
     run = _run_program(config, lanes, devices, controller)

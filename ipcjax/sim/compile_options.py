@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 from ipcjax.control.base import Controller
 
@@ -29,17 +29,27 @@ _RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": ""}}
 
 
 @functools.cache
-def _knows(name: str, value) -> bool:
+def _probe():
+    """A tiny lowered program to try options on (lowered once; NumPy input, so nothing
+    else compiles)."""
+    return jax.jit(lambda x: x + 1).lower(np.zeros((), np.float32))
+
+
+@functools.cache
+def _knows(options: frozenset) -> bool:
     try:
-        jax.jit(lambda x: x + 1).lower(jnp.zeros(())).compile(compiler_options={name: value})
+        _probe().compile(compiler_options=dict(options))
     except Exception:  # an unknown option: XLA names it in its own error type
         return False
     return True
 
 
 def known(options: dict) -> dict:
-    """The ``options`` that this jaxlib's XLA knows (each tried once per process)."""
-    return {name: value for name, value in options.items() if _knows(name, value)}
+    """The ``options`` that this jaxlib's XLA knows: all of them tried together once per
+    process, and one by one only if that fails."""
+    if _knows(frozenset(options.items())):
+        return dict(options)
+    return {name: value for name, value in options.items() if _knows(frozenset({(name, value)}))}
 
 
 def start_compiler_options(platform: str, controller: Controller) -> dict:

@@ -211,9 +211,11 @@ def dispatch(design, spec, block: pd.DataFrame, devs, lanes):
     """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
     runner = chunk_runner(sim_config(design, spec), devs, lanes)
     params = params_for_rows(design, spec, block)
-    keys = row_keys(block)
-    params, keys = pad_to_lanes((params, keys), len(devs) * lanes)
-    return runner(params, keys)
+    # the seeds, not their keys: the start program makes the keys (on the host, the
+    # padding and the keys would each compile a small program of their own)
+    seeds = block.seed.to_numpy()
+    params, seeds = pad_to_lanes((params, seeds), len(devs) * lanes)
+    return runner(params, seeds)
 
 
 def evaluate(
