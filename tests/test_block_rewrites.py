@@ -118,3 +118,23 @@ def test_the_two_state_layouts_agree(monkeypatch, controller, dtype):
             np.testing.assert_allclose(x, y, rtol=0, atol=1.001 * 1e-3, err_msg=name)
         else:
             np.testing.assert_allclose(x, y, rtol=rtol, atol=0, err_msg=name)
+
+
+def test_a_block_takes_typed_keys_raw_keys_or_their_seeds():
+    """The start program makes ``jax.random.key(seed)`` from integer seeds (what a sweep
+    passes); typed keys and raw ``(B, 2)`` uint32 keys still work, with the same numbers."""
+    config, params = ipcjax.build("elm-hnftsm", "shock", T=0.2)
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], 3, 0), params)
+    seeds = np.array([0, 7, 12])
+    runs = [
+        batch.batch_metrics(config, params, keys, lanes=8)
+        for keys in (
+            jax.vmap(jax.random.key)(seeds),
+            jax.vmap(jax.random.PRNGKey)(seeds),
+            seeds,
+        )
+    ]
+    assert len(set(np.asarray(runs[0].estimation_rms).tolist())) == 3  # the seeds differ
+    for other in runs[1:]:
+        for name in runs[0]._fields:
+            np.testing.assert_array_equal(getattr(runs[0], name), getattr(other, name))

@@ -97,10 +97,11 @@ def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.C
     Args:
         config: static structure.
         params: every leaf with a leading batch axis ``B``.
-        keys: PRNG keys, shape ``(B,)``, or the integer seeds they come from
-            (``jax.random.key(seed)``, computed here: a sweep passes its seeds).
+        keys: PRNG keys, shape ``(B,)`` (typed, or raw ``(B, 2)`` uint32), or the integer
+            seeds they come from, shape ``(B,)`` (``jax.random.key(seed)``, computed here:
+            a sweep passes its seeds).
     """
-    if jnp.issubdtype(keys.dtype, jnp.integer):
+    if jnp.issubdtype(keys.dtype, jnp.integer) and keys.ndim == 1:
         keys = jax.vmap(jax.random.key)(keys)
     params = jax.vmap(functools.partial(loop.cast, config))(params)
     # Initial carries in groups of 128: a controller's init may call LAPACK (the LQR gain),
