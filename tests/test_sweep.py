@@ -540,16 +540,22 @@ def test_a_new_structure_compiles_its_two_programs_and_nothing_else():
     from ipcjax import _compiles
     from ipcjax.sweep import population
 
+    # n_hidden = 11: a structure no other test compiles (its start program is shared by
+    # every horizon, so a structure another test ran in this process would compile one)
     d = SweepDesign(
-        axes=(Axis("mass_scale", 0.8, 1.5, num=3),), controllers=("elm-hnftsm",), seeds=3, T=0.27
+        axes=(Axis("mass_scale", 0.8, 1.5, num=3),),
+        controllers=("elm-hnftsm",),
+        seeds=3,
+        T=0.27,
+        options={"n_hidden": 11},
     )
     # the process's own first compilations (XLA's options tried once) come before
-    population.evaluate(dataclasses.replace(d, controllers=("hntsm",)), chunk_size=8)
+    population.evaluate(dataclasses.replace(d, controllers=("hntsm",), options={}), chunk_size=8)
     with _compiles.counting() as new:
         rows = population.evaluate(d, chunk_size=8)
     assert new.compiles == 2
     # the keys made inside the program are jax.random.key(seed)'s
-    config, params = ipcjax.build("elm-hnftsm", "nominal", T=0.27, mass_scale=0.8)
+    config, params = ipcjax.build("elm-hnftsm", "nominal", T=0.27, mass_scale=0.8, n_hidden=11)
     alone = ipcjax.jit_rollout(config, params, jax.random.key(2)).metrics
     row = rows[(rows.seed == 2) & np.isclose(rows.mass_scale, 0.8)]
     np.testing.assert_allclose(row.estimation_rms, float(alone.estimation_rms), rtol=1e-9)
