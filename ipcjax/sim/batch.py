@@ -125,7 +125,7 @@ def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metric
     carry = carry._replace(k=carry.k[0])
     if by_component:
         carry = carry._replace(state=tuple(carry.state.T))
-    lanes = jax.tree.map(lambda _: 0, carry)._replace(k=None)
+    axes = jax.tree.map(lambda _: 0, carry)._replace(k=None)  # vmap's, over the lanes
 
     def rollout_carry(c: loop.Carry) -> loop.Carry:  # what loop.step and loop.finish take
         return c._replace(state=jnp.stack(c.state)) if by_component else c
@@ -140,11 +140,11 @@ def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metric
         def one(p, ci):
             return block_carry(loop.step(config, p, rollout_carry(ci))[0])
 
-        return jax.vmap(one, in_axes=(0, lanes), out_axes=lanes)(params, c)
+        return jax.vmap(one, in_axes=(0, axes), out_axes=axes)(params, c)
 
     carry = jax.lax.while_loop(running, advance, carry)
     finish = functools.partial(loop.finish, config)
-    return jax.vmap(lambda p, ci: finish(p, rollout_carry(ci)), in_axes=(0, lanes))(params, carry)
+    return jax.vmap(lambda p, ci: finish(p, rollout_carry(ci)), in_axes=(0, axes))(params, carry)
 
 
 def _state_by_component(config: SimConfig) -> bool:
