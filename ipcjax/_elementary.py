@@ -27,6 +27,7 @@ themselves (:mod:`ipcjax.control.powers`).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -71,6 +72,9 @@ def _horner(z, coefficients):
     return out
 
 
+# jit(inline=True), here and below: traced once per input type and inlined, so the program
+# is the same and a step that calls these many times traces them once.
+@functools.partial(jax.jit, inline=True)
 def sincos(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``(sin x, cos x)`` of a float array, one shared range reduction (see the module
     docstring for the accuracy)."""
@@ -125,6 +129,7 @@ _LOG_32 = (
 )
 
 
+@functools.partial(jax.jit, inline=True)
 def log(x: jax.Array) -> jax.Array:
     """Natural logarithm of a float array (see the module docstring for the accuracy)."""
     x = jnp.asarray(x)

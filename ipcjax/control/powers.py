@@ -21,6 +21,8 @@ here).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -85,11 +87,15 @@ def _signed_power_jvp(primals, tangents):
     return value, d_da * da + value * _log_abs(a) * dp
 
 
+# Traced once per input type and inlined (the same program): the surfaces raise four
+# errors to powers per step.
+@functools.partial(jax.jit, inline=True)
 def abs_power(a, p) -> jax.Array:
     """``|a|^p`` for ``p > 0``, with ``0^p = 0`` and finite gradients in ``a`` and ``p``."""
     return _abs_power(*_promote(a, p))
 
 
+@functools.partial(jax.jit, inline=True)
 def signed_power(a, p) -> jax.Array:
     """The signed power ``a^[p] = |a|^p sign(a)`` (SPEC §3), odd in ``a``, finite gradients."""
     return _signed_power(*_promote(a, p))

@@ -9,6 +9,7 @@ every call so that ``vmap`` over masses and ``grad`` over lengths just work.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal, NamedTuple
 
 import jax
@@ -76,6 +77,9 @@ class AffineTerms(NamedTuple):
     g2: jax.Array  # rad/(kg m)
 
 
+# Traced once per input type and inlined (XLA sees the same program): a step evaluates the
+# plant five times, and tracing it each time was a third of the tracing of a lane block.
+@functools.partial(jax.jit, inline=True)
 def affine_terms(params: PlantParams, state: jax.Array) -> AffineTerms:
     """``f1, g1, f2, g2`` of SPEC §1 (eq. 1 solved for the accelerations).
 
