@@ -57,7 +57,8 @@ class Controller(NamedTuple):
         quick_init: ``init`` does no arithmetic whose rounding depends on how XLA compiles
             it (the ELM's features are hashed integers, scaled once), so the lane-block
             path may compile it for speed of compilation
-            (:func:`ipcjax.sim.compile_options.start_compiler_options`). Leave it ``False`` when
+            (:func:`ipcjax.sim.compile_options.start_compiler_options`) and run it over a
+            whole block at once (:func:`ipcjax.sim.batch.block_start`). Leave it ``False`` when
             ``init`` solves equations: compiled that way, the float32 LQR gain moved the
             rollouts' metrics by up to 1.6e-4.
     """

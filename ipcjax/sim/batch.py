@@ -104,9 +104,12 @@ def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.C
     if jnp.issubdtype(keys.dtype, jnp.integer) and keys.ndim == 1:
         keys = jax.vmap(jax.random.key)(keys)
     params = jax.vmap(functools.partial(loop.cast, config))(params)
-    # Initial carries in groups of 128: a controller's init may call LAPACK (the LQR gain),
-    # and batched LAPACK calls of 512 or more per device deadlock XLA:CPU when two host
-    # devices run them at once (jax 0.10.2); 128 is the width that always ran.
+    if make(config.controller).quick_init:  # no solve in its init: the whole block at once
+        return jax.vmap(functools.partial(loop.init, config))(params, keys)
+    # Otherwise in groups of 128: a controller's init may call LAPACK (the LQR gain), and
+    # batched LAPACK calls of 512 or more per device deadlock XLA:CPU when two host devices
+    # run them at once (jax 0.10.2); 128 is the width that always ran. (The loop costs
+    # compilation time, about 0.05 s of XLA for the ELM's start program.)
     return jax.lax.map(
         lambda pk: loop.init(config, *pk), (params, keys), batch_size=min(_INIT_GROUP, len(keys))
     )
