@@ -130,15 +130,25 @@ def _best(fn, repeats) -> float:
     return best
 
 
-def jax_rate(controller, batch, dtype, T1, T2, devices=None, repeats=3) -> float:
+def jax_times(controller, batch, dtype, T1, T2, devices=None, repeats=3) -> dict:
+    """``{T: shortest of repeats}`` for the two horizons (compiled first)."""
     designs = {T: _design(controller, batch, T, dtype) for T in (T1, T2)}
     for d in designs.values():  # compile both horizons
         evaluate(d, chunk_size=batch, devices=devices)
-    times = {
+    return {
         T: _best(lambda d=d: evaluate(d, chunk_size=batch, devices=devices), repeats)
         for T, d in designs.items()
     }
-    return batch * round((T2 - T1) / 1e-3) / (times[T2] - times[T1])
+
+
+def marginal_rate(batch, times: dict) -> float:
+    """Steps per second between the two horizons of ``times`` (``{T: seconds}``)."""
+    (T1, t1), (T2, t2) = sorted(times.items())
+    return batch * round((T2 - T1) / 1e-3) / (t2 - t1)
+
+
+def jax_rate(controller, batch, dtype, T1, T2, devices=None, repeats=3) -> float:
+    return marginal_rate(batch, jax_times(controller, batch, dtype, T1, T2, devices, repeats))
 
 
 def numpy_rate(controller, batch, n=200) -> float:
@@ -238,6 +248,35 @@ def compile_seconds(controller) -> tuple[float, float, float, float]:
     return first - second, second, third, horizon
 
 
+_FRESH_COMPILE = """
+import sys, time
+from ipcjax.sweep import Axis, SweepDesign
+from ipcjax.sweep.population import evaluate
+c = sys.argv[1]
+d = SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=32, log=True),), controllers=(c,),
+                seeds=8 if c.startswith("elm") else 1, T=0.37)
+t = time.perf_counter(); evaluate(d, chunk_size=256); first = time.perf_counter() - t
+t = time.perf_counter(); evaluate(d, chunk_size=256); second = time.perf_counter() - t
+print(first - second)
+"""
+
+
+def fresh_compile_seconds(controller, runs=3) -> list[float]:
+    """Compilation of the first structure in ``runs`` fresh processes, one after another
+    (first sweep minus the second; everything the first sweep compiles, JAX's own first
+    calls included): on this machine one measurement wanders by up to 30 %."""
+    out = []
+    for _ in range(runs):
+        r = subprocess.run(
+            [sys.executable, "-c", _FRESH_COMPILE, controller],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        out.append(float(r.stdout.strip().splitlines()[-1]))
+    return out
+
+
 _RSS = """
 import sys, ipcjax
 from ipcjax.sweep import Axis, SweepDesign
@@ -248,6 +287,19 @@ evaluate(SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=B // 8, log=True),),
 # VmHWM: this process's own peak (ru_maxrss would carry this benchmark's, its parent's)
 print([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1])
 """
+
+
+def cpu_name() -> str:
+    """The CPU's model name and its widest vector instructions (the model name alone does
+    not tell two AMD EPYCs with and without AVX-512 apart, and their last bits differ)."""
+    info = Path("/proc/cpuinfo")
+    if not info.exists():
+        return platform.processor()
+    text = info.read_text()
+    name = re.search(r"^model name\s*:\s*(.*)$", text, re.M)
+    flags = set((re.search(r"^flags\s*:\s*(.*)$", text, re.M) or ["", ""])[1].split())
+    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"{name[1].strip() if name else platform.processor()}, {isa}"
 
 
 def peak_rss_mib(batch, T) -> float:
@@ -346,7 +398,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     batches = (1024, 4096) if args.quick else (1024, 4096, 16384)
-    T1, T2 = (0.25, 1.25) if args.quick else (0.5, 4.0)
+    T1, T2 = (0.25, 2.25) if args.quick else (0.5, 4.0)
     ref_batch, rss_batches = 4096, (1024, 16384)
     rounds = 3
     if args.smoke:
@@ -360,18 +412,7 @@ def main(argv=None) -> int:
         print(text, flush=True)
         lines.append(text)
 
-    cpu = (
-        next(
-            (
-                ln.split(":", 1)[1].strip()
-                for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")
-            ),
-            platform.processor(),
-        )
-        if Path("/proc/cpuinfo").exists()
-        else platform.processor()
-    )
+    cpu = cpu_name()
     devices = jax.devices()
     say(
         f"`python benchmarks/throughput.py{' --quick' if args.quick else ''}` on {os.cpu_count()} "
@@ -387,8 +428,9 @@ def main(argv=None) -> int:
     )
     say()
     say(
-        f"Rates are the best of {rounds} rounds; in each round ipcjax (float64, float32) and "
-        "numba run in turn, each itself the best of 3 calls."
+        f"{rounds} rounds; in each round ipcjax (float64, float32) and numba run in turn. "
+        "ipcjax's rate is the marginal one between each horizon's shortest time over every "
+        "round (3 calls per round); numba's the best of its rounds."
     )
     say()
     say(
@@ -399,13 +441,19 @@ def main(argv=None) -> int:
     rates = {}
     for c in ("elm-hnftsm", "hnftsm"):
         for b in batches:
-            best = {"j64": 0.0, "j32": 0.0, "nba": 0.0}
+            # each horizon's shortest time over every round, then one marginal rate: the
+            # largest of per-round rates would pick a round whose short horizon ran slow
+            # (float32 HNFTSM once read 4.4x float64 that way)
+            times = {"float64": {T1: np.inf, T2: np.inf}, "float32": {T1: np.inf, T2: np.inf}}
+            nba = 0.0
             for _ in range(rounds):
-                best["j64"] = max(best["j64"], jax_rate(c, b, "float64", T1, T2))
-                best["j32"] = max(best["j32"], jax_rate(c, b, "float32", T1, T2))
+                for dtype, best in times.items():
+                    for T, t in jax_times(c, b, dtype, T1, T2).items():
+                        best[T] = min(best[T], t)
                 if numba:
-                    best["nba"] = max(best["nba"], numba_rate(c, b, 50 if args.smoke else 1000))
-            j64, j32, nba = best["j64"], best["j32"], best["nba"] or float("nan")
+                    nba = max(nba, numba_rate(c, b, 50 if args.smoke else 1000))
+            j64, j32 = (marginal_rate(b, times[dt]) for dt in ("float64", "float32"))
+            nba = nba or float("nan")
             npy = numpy_rate(c, b, 20 if args.smoke else 200)
             rates[(c, b)] = (j64, j32, npy, nba)
             say(
@@ -437,6 +485,11 @@ def main(argv=None) -> int:
             "(no recompilation: the compiled runner is cached per structure); another "
             f"horizon, a new structure, compiles in {horizon:.2f} s (its start program is "
             "shared)."
+        )
+        fresh = sorted(fresh_compile_seconds(c, 1 if args.smoke else 5))
+        say(
+            f"  In {len(fresh)} fresh processes, the first structure: median "
+            f"{fresh[len(fresh) // 2]:.2f} s (" + ", ".join(f"{x:.2f}" for x in fresh) + " s)."
         )
     compute, full = host_overhead(256, 0.1, 1) if args.smoke else host_overhead()
     share = max(full - compute, 0.0) / full
