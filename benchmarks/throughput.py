@@ -250,11 +250,9 @@ def compile_seconds(controller) -> tuple[float, float, float, float]:
 
 _FRESH_COMPILE = """
 import sys, time
-from ipcjax.sweep import Axis, SweepDesign
-from ipcjax.sweep.population import evaluate
-c = sys.argv[1]
-d = SweepDesign(axes=(Axis("mass_scale", 0.5, 3.0, num=32, log=True),), controllers=(c,),
-                seeds=8 if c.startswith("elm") else 1, T=0.37)
+sys.path.insert(0, sys.argv[2])
+from throughput import _design, evaluate
+d = _design(sys.argv[1], 256, 0.37)  # compile_seconds' first design
 t = time.perf_counter(); evaluate(d, chunk_size=256); first = time.perf_counter() - t
 t = time.perf_counter(); evaluate(d, chunk_size=256); second = time.perf_counter() - t
 print(first - second)
@@ -268,7 +266,7 @@ def fresh_compile_seconds(controller, runs=3) -> list[float]:
     out = []
     for _ in range(runs):
         r = subprocess.run(
-            [sys.executable, "-c", _FRESH_COMPILE, controller],
+            [sys.executable, "-c", _FRESH_COMPILE, controller, str(HERE)],
             capture_output=True,
             text=True,
             check=True,
