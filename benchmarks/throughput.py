@@ -49,6 +49,7 @@ import pandas as pd  # noqa: E402
 from _results import write_section  # noqa: E402
 
 import ipcjax  # noqa: E402,F401  (one host device per core)
+from ipcjax import _compiles  # noqa: E402
 from ipcjax.control import elm  # noqa: E402
 from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
 from ipcjax.sweep.population import evaluate, evaluate_points, sweep_lanes  # noqa: E402
@@ -213,10 +214,10 @@ def scipy_rate(n=200) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def compile_seconds(controller) -> tuple[float, float, float, float]:
+def compile_seconds(controller) -> tuple[float, float, float, float, int]:
     """First sweep (compiles), second sweep of the same structure, a third with other
-    values (the two must cost the run time only), and the compilation of another horizon
-    (a new structure: only its run program compiles, the start program is shared)."""
+    values, and a fourth with another horizon (the last three must cost the run time only:
+    neither compiled program depends on ``T``), with the programs the fourth compiled."""
     d1 = _design(controller, 256, 0.37)
     t = time.perf_counter()
     evaluate(d1, chunk_size=256)
@@ -238,14 +239,11 @@ def compile_seconds(controller) -> tuple[float, float, float, float]:
     t = time.perf_counter()
     evaluate(d2, chunk_size=256)
     third = time.perf_counter() - t
-    d3 = dataclasses.replace(d1, T=0.41)
-    t = time.perf_counter()
-    evaluate(d3, chunk_size=256)
-    horizon = time.perf_counter() - t
-    t = time.perf_counter()
-    evaluate(d3, chunk_size=256)
-    horizon -= time.perf_counter() - t
-    return first - second, second, third, horizon
+    with _compiles.counting() as compiled:
+        t = time.perf_counter()
+        evaluate(dataclasses.replace(d1, T=0.41), chunk_size=256)
+        horizon = time.perf_counter() - t
+    return first - second, second, third, horizon, compiled.compiles
 
 
 _FRESH_COMPILE = """
@@ -476,13 +474,12 @@ def main(argv=None) -> int:
     say("### Compilation, recompilation, host overhead, devices, memory")
     say()
     for c in ("elm-hnftsm", "hnftsm"):
-        comp, again, other, horizon = compile_seconds(c)
+        comp, again, other, horizon, n_horizon = compile_seconds(c)
         say(
             f"- {c}: compilation {comp:.2f} s for the first structure; the same sweep again "
-            f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s "
-            "(no recompilation: the compiled runner is cached per structure); another "
-            f"horizon, a new structure, compiles in {horizon:.2f} s (its start program is "
-            "shared)."
+            f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s, "
+            f"one with another horizon {horizon:.2f} s ({n_horizon} programs compiled: the "
+            "two compiled programs are cached per structure, and neither depends on T)."
         )
         fresh = sorted(fresh_compile_seconds(c, 1 if args.smoke else 5))
         say(

@@ -511,9 +511,11 @@ def test_the_gradient_mode_computes_the_rows_the_lane_blocks_compute():
     np.testing.assert_allclose(np.asarray(m.failure_time)[3], rows.failure_time[3], atol=1e-12)
 
 
-def test_a_new_horizon_compiles_only_the_run_program():
-    """The start program (initial carries: the ELM's features) does not depend on ``T``:
-    a sweep with another horizon compiles one program, the one that steps."""
+def test_a_new_horizon_compiles_nothing():
+    """Neither compiled program depends on ``T`` (the run program takes the horizon as an
+    input): a sweep with another horizon compiles nothing, and its numbers are those of a
+    program compiled for that horizon alone (to rounding: the one program is compiled
+    differently; 7e-16 relative here) and not those of the first horizon."""
     from ipcjax import _compiles
     from ipcjax.sim import batch
     from ipcjax.sweep import population
@@ -521,16 +523,26 @@ def test_a_new_horizon_compiles_only_the_run_program():
     d = SweepDesign(
         axes=(Axis("mass_scale", 0.8, 1.5, num=3),), controllers=("elm-hntsm",), seeds=2, T=0.21
     )
-    population.evaluate(d, chunk_size=8)
+    short = population.evaluate(d, chunk_size=8)
     with _compiles.counting() as same:
         population.evaluate(d, chunk_size=8)
-    starts = batch._start_program.cache_info()
+    runs = batch._run_program.cache_info()
     with _compiles.counting() as other:
-        population.evaluate(SweepDesign(**{**d.__dict__, "T": 0.23}), chunk_size=8)
+        rows = population.evaluate(dataclasses.replace(d, T=0.23), chunk_size=8)
     assert same.compiles == 0
-    assert other.compiles == 1
-    after = batch._start_program.cache_info()
-    assert (after.misses, after.hits) == (starts.misses, starts.hits + 1)
+    assert other.compiles == 0
+    after = batch._run_program.cache_info()
+    assert (after.misses, after.hits) == (runs.misses, runs.hits + 1)
+    # the horizon is honoured: the whole-batch program with T = 0.23 static
+    config, params = ipcjax.build("elm-hntsm", "nominal", T=0.23, mass_scale=1.5)
+    lanes = batch.default_lanes()
+    keys = jax.vmap(jax.random.key)(np.full(lanes, 1))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    one = jax.jit(batch.metrics_in_lanes, static_argnums=(0, 3))(config, params, keys, lanes)
+    row = rows[(rows.seed == 1) & np.isclose(rows.mass_scale, 1.5)]
+    for name in ("rms_x", "rms_theta", "control_energy"):
+        assert row[name].item() == pytest.approx(np.asarray(one[name])[0], rel=1e-12), name
+        assert row[name].item() != pytest.approx(short[name][row.index].item(), rel=1e-6), name
 
 
 def test_a_new_structure_compiles_its_two_programs_and_nothing_else():

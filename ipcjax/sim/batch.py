@@ -18,11 +18,16 @@ to rounding (the two are compiled differently), within the tolerances stated in
 ``tests/test_simulate.py``.
 
 A batch runs as two compiled programs: the start program (:func:`start_in_lanes`, the
-initial carries: the ELM's features, the LQR gain), which does not depend on the horizon
-and is shared by every ``T`` of a structure, and the run program (:func:`run_in_lanes`,
-the steps and the metrics). Their numbers are those of one program
-(:func:`metrics_in_lanes`); the start program of a controller with ``quick_init`` is
-compiled for speed of compilation (:mod:`ipcjax.sim.compile_options`).
+initial carries: the ELM's features, the LQR gain) and the run program
+(:func:`run_in_lanes`, the steps and the metrics), which takes the horizon as an input.
+Neither depends on ``T``, so a structure compiles once for every horizon. The start
+program of a controller with ``quick_init`` is compiled for speed of compilation
+(:mod:`ipcjax.sim.compile_options`; its carries are the same bits). The two programs'
+numbers agree with those of one program (:func:`metrics_in_lanes`) to rounding: bit for
+bit without the ELM, and for the ELM at 128 lanes (tests/test_sweep.py); at the CPU's
+1 024 lanes, over 2 s, up to 1.1e-14 relative in float64 and 4.8e-6 in float32, with no
+flag, reason or failure time different (XLA compiles the ELM's loop differently when its
+features are made in the same program). Every batch and sweep runs the two programs.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ __all__ = [
     "start_in_lanes",
     "run_in_lanes",
     "metrics_in_lanes",
-    "start_key",
+    "without_horizon",
     "lane_runner",
     "batch_metrics",
 ]
@@ -115,10 +120,17 @@ def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.C
     )
 
 
-def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metrics:
+def block_run(
+    config: SimConfig, params: SimParams, carry: loop.Carry, n_steps: jax.Array | None = None
+) -> Metrics:
     """Metrics of one block of rollouts stepped together from their initial carries
-    (traceable, forward only; ``params`` and ``carry`` with a leading batch axis)."""
-    n = config.n_steps
+    (traceable, forward only; ``params`` and ``carry`` with a leading batch axis).
+
+    ``n_steps``: the horizon in samples, a traced integer scalar (default: the static
+    ``config.n_steps``). The run program takes it as an input, so that one compiled program
+    serves every horizon of a structure; the numbers are the same either way.
+    """
+    n = config.n_steps if n_steps is None else jnp.asarray(n_steps, carry.k.dtype)
     params = jax.vmap(functools.partial(loop.cast, config))(params)
     by_component = _state_by_component(config)
     # Every lane is at the same sample, so the block carries one sample index, not one per
@@ -146,7 +158,7 @@ def block_run(config: SimConfig, params: SimParams, carry: loop.Carry) -> Metric
         return jax.vmap(one, in_axes=(0, axes), out_axes=axes)(params, c)
 
     carry = jax.lax.while_loop(running, advance, carry)
-    finish = functools.partial(loop.finish, config)
+    finish = functools.partial(loop.finish, config, n_steps=n)
     return jax.vmap(lambda p, ci: finish(p, rollout_carry(ci)), in_axes=(0, axes))(params, carry)
 
 
@@ -197,12 +209,23 @@ def start_in_lanes(
 
 
 def run_in_lanes(
-    config: SimConfig, params: SimParams, carry: loop.Carry, lanes: int | None = None
+    config: SimConfig,
+    params: SimParams,
+    carry: loop.Carry,
+    lanes: int | None = None,
+    horizon: jax.Array | None = None,
 ) -> Metrics:
     """The metrics of a batch from its initial carries (traceable; the second half of
-    :func:`metrics_in_lanes`)."""
+    :func:`metrics_in_lanes`).
+
+    ``horizon``: the horizon in samples of each rollout, shape ``(B,)``, all equal (default:
+    ``config.n_steps``, static). Given, it replaces ``config.n_steps``: an input split over
+    the devices like the others, so the compiled program does not depend on it.
+    """
     lanes = _check_lanes(config, lanes)
-    return _in_blocks(functools.partial(block_run, config), lanes, params, carry)
+    if horizon is None:
+        return _in_blocks(functools.partial(block_run, config), lanes, params, carry)
+    return _in_blocks(lambda p, c, n: block_run(config, p, c, n[0]), lanes, params, carry, horizon)
 
 
 def metrics_in_lanes(
@@ -219,14 +242,15 @@ def metrics_in_lanes(
     return _in_blocks(functools.partial(block_metrics, config), lanes, params, keys)
 
 
-def start_key(config: SimConfig) -> SimConfig:
-    """The part of ``config`` that the initial carries depend on, as a config: the horizon
-    is not part of it, so one compiled start program serves every ``T``."""
+def without_horizon(config: SimConfig) -> SimConfig:
+    """``config`` with its horizon left out (``n_steps = 1``): the key of both compiled
+    programs. The initial carries do not depend on the horizon, and the run program takes
+    it as an input, so one pair of programs serves every ``T`` of a structure."""
     return dataclasses.replace(config, n_steps=1)
 
 
 def _compiled(f, devices: tuple | None, options: dict):
-    """``f(params, x)`` jitted with XLA ``options``: on the default device (``devices``
+    """``f(params, *xs)`` jitted with XLA ``options``: on the default device (``devices``
     None), or under ``shard_map`` with every input and output split along the batch axis
     over ``devices``."""
     if devices is not None:
@@ -257,7 +281,7 @@ def _start_program(config: SimConfig, lanes: int, devices: tuple | None, control
 def _run_program(config: SimConfig, lanes: int, devices: tuple | None, controller: Controller):
     del controller
     return _compiled(
-        lambda params, carry: run_in_lanes(config, params, carry, lanes),
+        lambda params, carry, horizon: run_in_lanes(config, params, carry, lanes, horizon),
         devices,
         run_compiler_options(_platform(devices)),
     )
@@ -266,13 +290,21 @@ def _run_program(config: SimConfig, lanes: int, devices: tuple | None, controlle
 def lane_runner(config: SimConfig, lanes: int, devices: tuple | None = None):
     """``run(params, keys) -> Metrics`` for batches of a multiple of ``lanes`` (times
     ``len(devices)``; ``keys`` PRNG keys or their integer seeds): the start program, then
-    the run program, each compiled once and kept for the life of the process (the start
-    program once per structure without its horizon). ``devices``: shard the batch over
-    them; default: the default device."""
+    the run program, each compiled once per structure without its horizon
+    (:func:`without_horizon`) and kept for the life of the process, so another ``T``
+    compiles nothing. ``devices``: shard the batch over them; default: the default
+    device."""
     controller = make(config.controller)
-    start = _start_program(start_key(config), lanes, devices, controller)
-    run = _run_program(config, lanes, devices, controller)
-    return lambda params, keys: run(params, start(params, keys))
+    key = without_horizon(config)
+    start = _start_program(key, lanes, devices, controller)
+    run = _run_program(key, lanes, devices, controller)
+    int_ = jax.dtypes.canonicalize_dtype(np.int64)  # the sample index's dtype
+
+    def run_batch(params, keys):
+        horizon = np.full(len(keys), config.n_steps, int_)  # on the host: nothing compiles
+        return run(params, start(params, keys), horizon)
+
+    return run_batch
 
 
 def batch_metrics(

@@ -214,10 +214,15 @@ def step(config: SimConfig, params: SimParams, carry: Carry) -> tuple[Carry, Tra
     return new, (Trajectory(t, x, u, d, info) if config.record else None)
 
 
-def finish(config: SimConfig, params: SimParams, carry: Carry) -> metrics_lib.Metrics:
-    """The metrics of a finished rollout: the state at ``T`` folded in, SPEC §8."""
+def finish(
+    config: SimConfig, params: SimParams, carry: Carry, n_steps: jax.Array | None = None
+) -> metrics_lib.Metrics:
+    """The metrics of a finished rollout: the state at ``T`` folded in, SPEC §8.
+
+    ``n_steps``: the horizon in samples, traced or not (default ``config.n_steps``).
+    """
     dt = params.dt
-    t_end = jnp.asarray(config.n_steps, dt.dtype) * dt
+    t_end = jnp.asarray(config.n_steps if n_steps is None else n_steps, dt.dtype) * dt
     acc = _fold_state(config, params, carry.acc, ~carry.failed, t_end, carry.state)
     return metrics_lib.finalize(
         acc,

@@ -2,8 +2,8 @@
 
 The engine does what an engine does -- chunks, devices, processes, resume and the files --
 around the population evaluator (:mod:`ipcjax.sweep.population`), which computes each
-chunk: per controller structure one function, ``shard_map`` over the devices of a 1-D
-mesh, each device running :func:`ipcjax.sim.batch.metrics_in_lanes` on its share. A chunk
+chunk: per controller structure two compiled programs (:func:`ipcjax.sim.batch.lane_runner`),
+``shard_map`` over the devices of a 1-D mesh, each device running its share. A chunk
 of rows is padded to a multiple of ``devices x lanes`` and its metrics are written to
 ``OUT/chunks/`` as soon as they are back (the folder's files: :mod:`ipcjax.sweep.store`),
 so an interruption loses at most the chunk in flight; ``resume=True`` skips the chunks

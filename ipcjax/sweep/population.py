@@ -112,7 +112,7 @@ def chunk_runner(config: SimConfig, devices, lanes: int) -> Callable:
 
     Its two compiled programs are kept for the life of the process: a second sweep of the
     same structure (a notebook does this all the time) compiles nothing, and one with
-    another horizon only the run program.
+    another horizon nothing (neither program depends on T).
     """
     return lane_runner(config, lanes, tuple(devices))
 
