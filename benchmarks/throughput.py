@@ -478,8 +478,13 @@ def main(argv=None) -> int:
         say(
             f"- {c}: compilation {comp:.2f} s for the first structure; the same sweep again "
             f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s, "
-            f"one with another horizon {horizon:.2f} s ({n_horizon} programs compiled: the "
-            "two compiled programs are cached per structure, and neither depends on T)."
+            f"one with another horizon {horizon:.2f} s ("
+            + (
+                "no recompilation: the two programs are cached per structure, and neither "
+                "depends on T)."
+                if n_horizon == 0
+                else f"{n_horizon} programs compiled)."
+            )
         )
         fresh = sorted(fresh_compile_seconds(c, 1 if args.smoke else 5))
         say(
