@@ -214,17 +214,14 @@ def scipy_rate(n=200) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def compile_seconds(controller) -> tuple[float, float, float, float, int]:
-    """First sweep (compiles), second sweep of the same structure, a third with other
-    values, and a fourth with another horizon (the last three must cost the run time only:
-    neither compiled program depends on ``T``), with the programs the fourth compiled."""
+def warm_sweep_seconds(controller) -> tuple[float, float, float, int]:
+    """After a first sweep: the same sweep again, one with other values and one with another
+    horizon, each of which must cost the run time only (neither compiled program depends on
+    the values or on ``T``), and the programs the three compiled together. The first
+    structure's compilation is timed in fresh processes (:func:`fresh_compile_seconds`):
+    in this process the rate measurements have compiled its programs already."""
     d1 = _design(controller, 256, 0.37)
-    t = time.perf_counter()
     evaluate(d1, chunk_size=256)
-    first = time.perf_counter() - t
-    t = time.perf_counter()
-    evaluate(d1, chunk_size=256)
-    second = time.perf_counter() - t
     d2 = SweepDesign(
         axes=(
             Axis(
@@ -236,21 +233,20 @@ def compile_seconds(controller) -> tuple[float, float, float, float, int]:
         T=0.37,
         scenario="shock",
     )
-    t = time.perf_counter()
-    evaluate(d2, chunk_size=256)
-    third = time.perf_counter() - t
+    times = []
     with _compiles.counting() as compiled:
-        t = time.perf_counter()
-        evaluate(dataclasses.replace(d1, T=0.41), chunk_size=256)
-        horizon = time.perf_counter() - t
-    return first - second, second, third, horizon, compiled.compiles
+        for d in (d1, d2, dataclasses.replace(d1, T=0.41)):
+            t = time.perf_counter()
+            evaluate(d, chunk_size=256)
+            times.append(time.perf_counter() - t)
+    return (*times, compiled.compiles)
 
 
 _FRESH_COMPILE = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from throughput import _design, evaluate
-d = _design(sys.argv[1], 256, 0.37)  # compile_seconds' first design
+d = _design(sys.argv[1], 256, 0.37)  # warm_sweep_seconds' design
 t = time.perf_counter(); evaluate(d, chunk_size=256); first = time.perf_counter() - t
 t = time.perf_counter(); evaluate(d, chunk_size=256); second = time.perf_counter() - t
 print(first - second)
@@ -474,16 +470,15 @@ def main(argv=None) -> int:
     say("### Compilation, recompilation, host overhead, devices, memory")
     say()
     for c in ("elm-hnftsm", "hnftsm"):
-        comp, again, other, horizon, n_horizon = compile_seconds(c)
+        again, other, horizon, n_compiled = warm_sweep_seconds(c)
         say(
-            f"- {c}: compilation {comp:.2f} s for the first structure; the same sweep again "
-            f"{again:.2f} s, a sweep of other values of the same structure {other:.2f} s, "
-            f"one with another horizon {horizon:.2f} s ("
+            f"- {c}: the same sweep again {again:.2f} s, one of other values of the same "
+            f"structure {other:.2f} s, one with another horizon {horizon:.2f} s ("
             + (
                 "no recompilation: the two programs are cached per structure, and neither "
-                "depends on T)."
-                if n_horizon == 0
-                else f"{n_horizon} programs compiled)."
+                "depends on the values or T)."
+                if n_compiled == 0
+                else f"{n_compiled} programs compiled for the three)."
             )
         )
         fresh = sorted(fresh_compile_seconds(c, 1 if args.smoke else 5))
