@@ -51,6 +51,7 @@ from _results import write_section  # noqa: E402
 import ipcjax  # noqa: E402,F401  (one host device per core)
 from ipcjax import _compiles  # noqa: E402
 from ipcjax.control import elm  # noqa: E402
+from ipcjax.sim.compile_options import run_compiler_options  # noqa: E402
 from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
 from ipcjax.sweep.population import evaluate, evaluate_points, sweep_lanes  # noqa: E402
 
@@ -319,7 +320,9 @@ def host_overhead(batch=8192, T=2.0, repeats=3) -> tuple[float, float]:
 
 def step_cost(controller) -> dict:
     """XLA's cost analysis and op counts of one closed-loop step (metrics, control,
-    disturbance, RK4, failure test) on one lane block, as the sweep path compiles it."""
+    disturbance, RK4, failure test) on one lane block, compiled with the run program's
+    options (in the rollout layout: the block's own layouts of the state and the ELM
+    move data, not arithmetic)."""
     import functools
 
     from ipcjax.sim import loop
@@ -331,7 +334,8 @@ def step_cost(controller) -> dict:
     batch = jax.vmap(functools.partial(loop.cast, config))(batch)
     carry = jax.vmap(functools.partial(loop.init, config))(batch, keys)
     one = jax.jit(jax.vmap(lambda p, c: loop.step(config, p, c)[0]))
-    compiled = one.lower(batch, carry).compile()
+    options = run_compiler_options(jax.default_backend())
+    compiled = one.lower(batch, carry).compile(compiler_options=options)
     text = compiled.as_text()
     ops = ("round-nearest-even", "tanh", "exponential", "log", "power", "divide", "sine")
     counts = {op: len(re.findall(rf" {op}\(", text)) for op in ops}
@@ -346,7 +350,8 @@ def step_cost(controller) -> dict:
 def peak_flops() -> float:
     """The rate of vectorised float64 multiply-adds on every device, 16 independent chains
     per element (so the FMA latency is hidden, as in a step's many independent terms):
-    this machine's practical arithmetic limit for XLA code."""
+    this machine's practical arithmetic limit for XLA code, compiled with the run
+    program's options (512-bit vectors on AVX-512)."""
     n_dev, chains, depth = len(jax.devices()), 16, 16
     x = jnp.ones((n_dev, 4096), jnp.float64)
 
@@ -363,6 +368,7 @@ def peak_flops() -> float:
 
         return jax.lax.fori_loop(0, 500, body, v)
 
+    run = run.lower(x).compile(compiler_options=run_compiler_options(jax.default_backend()))
     run(x).block_until_ready()
     seconds = _best(lambda: run(x).block_until_ready(), 5)
     return n_dev * 4096 * 500 * chains * (2 * depth + 2) / seconds

@@ -82,13 +82,28 @@ def test_a_block_carries_one_sample_index():
     assert [a.shape for a in ints if a.dtype == jnp.int_] == [()]  # k; failure_reason is int32
 
 
+def _agree_to_rounding(a, b, dtype):
+    """Two blocks' metrics: flags, reasons and failure times identical, settling times
+    within a sample, the rest to the reference tolerances; some lanes failed and some not."""
+    assert 0 < int(np.sum(a.failed)) < len(a.failed)  # both outcomes are compared
+    rtol = RTOL_FLOAT32 if dtype == "float32" else RTOL
+    for name in a._fields:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        if name in ("failed", "failure_reason", "failure_time") or x.dtype.kind != "f":
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        elif name.startswith("settling_time"):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1.001 * 1e-3, err_msg=name)
+        else:
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=0, err_msg=name)
+
+
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 @pytest.mark.parametrize("controller", ["hnftsm", "elm-hnftsm"])
 def test_the_two_state_layouts_agree(monkeypatch, controller, dtype):
-    """A block carries the plant state as four lane vectors in float32 and as one
-    ``(lanes, 4)`` array in float64 (``batch._state_by_component``, a speed choice). Each
-    layout, forced in the other precision too, gives the same flags, reasons and times and
-    the continuous metrics to the reference tolerances."""
+    """A block carries the plant state as four lane vectors in float32 (and in float64 on
+    AVX-512), and as one ``(lanes, 4)`` array otherwise (``batch._state_by_component``, a
+    speed choice). Each layout, forced in either precision, gives the same flags, reasons
+    and times and the continuous metrics to the reference tolerances."""
     config, params = ipcjax.build(controller, "shock", T=1.5, dtype=dtype, shock_onset=0.2)
     lanes = 128
     keys = jax.vmap(jax.random.key)(np.arange(lanes))
@@ -108,16 +123,47 @@ def test_the_two_state_layouts_agree(monkeypatch, controller, dtype):
         return jax.jit(lambda p, k: batch.metrics_in_lanes(config, p, k, lanes))(params, keys)
 
     a, b = run(True), run(False)
-    assert 0 < int(np.sum(a.failed)) < lanes  # both outcomes are compared
-    rtol = RTOL_FLOAT32 if dtype == "float32" else RTOL
-    for name in a._fields:
-        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-        if name in ("failed", "failure_reason", "failure_time") or x.dtype.kind != "f":
-            np.testing.assert_array_equal(x, y, err_msg=name)
-        elif name.startswith("settling_time"):
-            np.testing.assert_allclose(x, y, rtol=0, atol=1.001 * 1e-3, err_msg=name)
-        else:
-            np.testing.assert_allclose(x, y, rtol=rtol, atol=0, err_msg=name)
+    _agree_to_rounding(a, b, dtype)
+
+
+def test_an_unchanged_leaf_is_not_held():
+    """A leaf the step returns as it was (the ELM's fixed features) is passed through, not
+    blended with itself: XLA does not see that the blend of a value with itself is the
+    value, and rewrote the features every step."""
+    x = jnp.arange(6.0).reshape(2, 3)
+    assert loop._hold(jnp.asarray(True), x, x) is x
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_elm_block_layout_agrees_with_the_rollout_layout(monkeypatch, dtype):
+    """A block carries the ELM with the lanes innermost (the controller's ``block_layout``,
+    a speed choice). Without it, the same flags, reasons and times and the continuous
+    metrics to the reference tolerances; and the block's loop does carry that layout."""
+    config, params = ipcjax.build("elm-hnftsm", "shock", T=1.5, dtype=dtype, shock_onset=0.2)
+    lanes = 128
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    params = space.update(
+        params,
+        {
+            "length_scale": np.geomspace(0.5, 4.0, lanes),
+            "mass_scale": np.geomspace(4.0, 0.3, lanes),
+        },
+    )
+    carry = batch.block_start(config, params, keys)
+    jaxpr = jax.make_jaxpr(lambda p, c: batch.block_run(config, p, c))(params, carry)
+    (loop_eqn,) = [e for e in jaxpr.jaxpr.eqns if e.primitive.name == "while"]
+    assert (20, lanes) in [v.aval.shape for v in loop_eqn.outvars]  # beta_hat, lanes last
+    # the fixed features, lanes last too (a loop constant, since the steps keep them)
+    assert (4, 20, lanes) in [v.aval.shape for v in loop_eqn.invars]
+
+    def run(layout):
+        controller = batch.make(config.controller)
+        monkeypatch.setattr(batch, "make", lambda spec: controller._replace(block_layout=layout))
+        return jax.jit(lambda p, k: batch.metrics_in_lanes(config, p, k, lanes))(params, keys)
+
+    a, b = run(ipcjax.control.elm.lanes_last), run(None)
+    _agree_to_rounding(a, b, dtype)
 
 
 def test_a_block_takes_typed_keys_raw_keys_or_their_seeds():

@@ -5,11 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import ipcjax
 from ipcjax.control import ControllerSpec, Model, elm, entry, make, registered
 from ipcjax.control.surfaces import terminal_psi
 from ipcjax.model import PlantParams, affine_terms
-from ipcjax.sim import loop
 
 P = PlantParams()
 DT = 1e-3
@@ -117,46 +115,42 @@ def test_elm_features_drawn_from_key_in_spec_ranges():
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
-def test_idle_padding_nodes_change_nothing_but_the_arrays_width(dtype):
-    """The controllers store ``elm.padded_nodes`` nodes (24 in float32 for the paper's
-    20): the drawn features are the unpadded ones, the idle nodes' output is exactly 0 (by
-    their bias, no mask), so the estimate and the adapted weights of the 20 are those of the
-    unpadded network, and the idle weights stay 0 through ELM-HNFTSM rollouts, one alone
-    and 16 stepped together (vectorised, as in the lane blocks)."""
-    n = elm.padded_nodes(20, dtype)
-    assert n % (32 // jnp.dtype(dtype).itemsize) == 0 and 20 <= n < 28
-    key = jax.random.key(5)
-    plain, padded = elm.init(key, 20, 4, dtype), elm.init(key, 20, 4, dtype, n)
-    np.testing.assert_array_equal(padded.gamma[:, :20], plain.gamma)
-    np.testing.assert_array_equal(padded.alpha[:20], plain.alpha)
-    x = jnp.asarray([0.02, -0.1, 0.05, 0.3], dtype)
-    H = elm.hidden(padded, x)
-    assert np.all(H[20:] == 0)
-    assert np.all(elm.hidden(padded, jnp.full(4, 1e3, dtype))[20:] == 0)
-    np.testing.assert_array_equal(H[:20], elm.hidden(plain, x))
-    beta = jnp.linspace(-1, 1, n, dtype=dtype).at[20:].set(0)
-    tol = 1e-6 if dtype == jnp.float32 else 1e-15
-    np.testing.assert_allclose(
-        elm.estimate(padded._replace(beta=beta), H),
-        elm.estimate(plain._replace(beta=beta[:20]), H[:20]),
-        rtol=tol,
-    )
-    new = elm.update(padded._replace(beta=beta), H, jnp.asarray(3.0, dtype), 1e-3)
-    assert np.all(new.beta[20:] == 0)
+def test_elm_lanes_last_layout_computes_what_the_rollout_layout_does(dtype):
+    """A lane block carries the ELM with the lanes innermost (``elm.lanes_last``); under the
+    block's ``vmap`` its batching rules give the hidden layer, the estimate and the update
+    of the rollout layout's, to rounding, and the same numbers unbatched."""
+    lanes = 16
+    keys = jax.random.split(jax.random.key(3), lanes)
+    block = jax.vmap(lambda k: elm.init(k, 20, 4, dtype))(keys)
+    rng = np.random.default_rng(1)
+    block = block._replace(beta=jnp.asarray(rng.normal(size=(lanes, 20)), dtype))
+    x = jnp.asarray(rng.normal(size=(lanes, 4)), dtype)
+    rate = jnp.asarray(rng.normal(size=lanes), dtype)
+    dt = jnp.full(lanes, 1e-3, dtype)
+    inner, axes = elm.lanes_last(block)
+    assert isinstance(inner, elm.ElmLanes) and inner.gamma.shape == (4, 20, lanes)
+    assert inner.alpha.shape == inner.beta.shape == (20, lanes)
 
-    cfg, params = ipcjax.build("elm-hnftsm", "shock", T=0.2, dtype=jnp.dtype(dtype).name)
-    params = loop.cast(cfg, params)
-    steps = jax.jit(
-        lambda k: jax.lax.fori_loop(
-            0, 200, lambda _, c: loop.step(cfg, params, c)[0], loop.init(cfg, params, k)
-        )
+    def step(state, x, rate, dt):
+        H = elm.hidden(state, x)
+        return H, elm.estimate(state, H), elm.update(state, H, rate, dt).beta
+
+    H0, out0, beta0 = jax.jit(jax.vmap(step))(block, x, rate, dt)
+    H1, out1, beta1 = jax.jit(jax.vmap(step, in_axes=(axes, 0, 0, 0), out_axes=(0, 0, 1)))(
+        inner, x, rate, dt
     )
-    beta = steps(key).controller.beta
-    assert beta.shape == (n,)
-    assert np.all(beta[20:] == 0) and np.any(beta[:20] != 0)
-    betas = jax.vmap(steps)(jax.random.split(key, 16)).controller.beta
-    assert betas.shape == (16, n)
-    assert np.all(betas[:, 20:] == 0) and np.all(np.any(betas[:, :20] != 0, axis=1))
+    tol = 1e-6 if dtype == jnp.float32 else 1e-14
+    np.testing.assert_allclose(H1, H0, rtol=tol)
+    np.testing.assert_allclose(out1, out0, rtol=tol, atol=tol)
+    np.testing.assert_allclose(beta1.T, beta0, rtol=tol)  # out_axes=1: lanes last
+    assert not np.allclose(beta1.T, block.beta)  # the update did something
+    one = elm.ElmLanes(*(leaf[0] for leaf in block))  # unbatched: the plain formulas
+    H, out, beta = step(one, x[0], rate[0], dt[0])
+    np.testing.assert_allclose(H, H0[0], rtol=tol)
+    np.testing.assert_allclose(out, out0[0], rtol=tol, atol=tol)
+    np.testing.assert_allclose(beta, beta0[0], rtol=tol)
+    assert make(ControllerSpec("elm-hnftsm")).block_layout is elm.lanes_last
+    assert make(ControllerSpec("hnftsm")).block_layout is None
 
 
 def test_lqr_gain_is_solved_once_in_init():

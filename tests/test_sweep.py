@@ -630,3 +630,11 @@ def test_compiler_options_this_jaxlib_does_not_know_are_dropped():
     mixed = {"xla_backend_optimization_level": 1, "xla_no_such_option_in_any_jaxlib": 2}
     assert known(mixed) == {"xla_backend_optimization_level": 1}  # tried one by one then
     assert run_compiler_options("tpu") == {}
+
+
+def test_the_run_program_uses_512_bit_vectors_only_on_avx512():
+    from ipcjax.sim.compile_options import avx512, run_compiler_options
+
+    width = run_compiler_options("cpu").get("xla_cpu_prefer_vector_width")
+    assert width == (512 if avx512() else None)
+    assert "xla_cpu_prefer_vector_width" not in run_compiler_options("gpu")

@@ -61,9 +61,15 @@ class Controller(NamedTuple):
             whole block at once (:func:`ipcjax.sim.batch.block_start`). Leave it ``False`` when
             ``init`` solves equations: compiled that way, the float32 LQR gain moved the
             rollouts' metrics by up to 1.6e-4.
+        block_layout: ``None``, or ``(state of a lane block) -> (state, vmap axes)``: the
+            layout a lane block carries the state in, with the ``vmap`` axes of its lanes
+            (:func:`ipcjax.sim.batch.block_run`; the block's states arrive with the lanes
+            in front). ``step`` must accept that layout under ``vmap``
+            (:func:`ipcjax.control.elm.lanes_last` for the ELM controllers).
     """
 
     init: InitFn
     step: StepFn
     estimates_disturbance: bool = False
     quick_init: bool = False
+    block_layout: Callable[[Any], tuple[Any, Any]] | None = None

@@ -14,14 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ElmState", "IDLE_BIAS", "init", "padded_nodes", "hidden", "estimate", "update"]
-
-# The bias of an idle node. With zero weights its sigmoid is (1 + tanh(-5 000)) / 2, and
-# XLA's tanh is exactly -1 below about -8 in float32 and -20 in float64: the output is
-# exactly 0, so the node adds nothing to the estimate and its beta_hat stays 0 (tested),
-# and no kernel that reads H has to mask it (float32 ELM-HNFTSM ran 4-5 % faster than with
-# the mask, docs/performance.md, "Fifth round"). Its gradient, 1 - tanh^2, is exactly 0 too.
-IDLE_BIAS = -1.0e4
+__all__ = ["ElmState", "ElmLanes", "init", "hidden", "estimate", "update", "lanes_last"]
 
 
 class ElmState(NamedTuple):
@@ -32,64 +25,70 @@ class ElmState(NamedTuple):
     beta: jax.Array  # shape=(N,): output weights beta_hat, start at 0, adapted
 
 
-def padded_nodes(n_hidden: int, dtype) -> int:
-    """``n_hidden`` rounded up to a whole number of 256-bit vectors of ``dtype`` (8 float32,
-    4 float64): the width at which XLA:CPU vectorises the node loop of a lane block.
+class ElmLanes(ElmState):
+    """An :class:`ElmState` of a lane block stored with the lanes innermost: ``gamma``
+    ``(4, N, lanes)``, ``alpha`` and ``beta`` ``(N, lanes)`` (:func:`lanes_last`).
 
-    With 20 float32 nodes LLVM chose 4-wide vectors (20 is not a multiple of 8); 24 nodes,
-    4 of them idle, ran the ELM-HNFTSM step faster (docs/performance.md, "Fourth round").
+    Inside the block's ``vmap`` each rollout sees the shapes of :class:`ElmState`, and
+    :func:`hidden`, :func:`estimate` and :func:`update` compute on it by their own batching
+    rules. JAX's would move the lanes to the front wherever a node array meets a per-lane
+    scalar, so XLA read every node array strided; with the lanes innermost, each of the
+    ``N`` nodes is a contiguous vector over the lanes, at full vector width in either
+    precision (float32 ELM-HNFTSM 1.5x faster, docs/performance.md, "Ninth round").
+    Forward only: these rules have no reverse mode (the lane blocks are not
+    differentiated; gradients go through the rollout layout).
     """
-    per_vector = 32 // jnp.dtype(dtype).itemsize
-    return -(-n_hidden // per_vector) * per_vector
+
+    __slots__ = ()
 
 
-def init(
-    key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None, n_stored: int | None = None
-) -> ElmState:
-    """Draw the features from ``key`` and start ``beta_hat(0) = 0``.
-
-    ``n_stored >= n_hidden`` pads the arrays with idle nodes after the ``n_hidden`` drawn
-    ones, which do not change with it: zero weights, ``beta_hat`` zero and the bias
-    :data:`IDLE_BIAS`, so that an idle node's output is exactly 0 without a mask.
-    """
+def init(key: jax.Array, n_hidden: int = 20, n_inputs: int = 4, dtype=None) -> ElmState:
+    """Draw the features from ``key`` and start ``beta_hat(0) = 0``."""
     dtype = dtype or jnp.result_type(float)
-    n_stored = n_hidden if n_stored is None else n_stored
-    if n_stored < n_hidden:
-        raise ValueError(f"n_stored = {n_stored}: must be at least n_hidden = {n_hidden}")
     k_gamma, k_alpha = jax.random.split(key)
     gamma = jax.random.uniform(k_gamma, (n_hidden, n_inputs), dtype, -1.0, 1.0)
     alpha = jax.random.uniform(k_alpha, (n_hidden,), dtype, 0.0, 1.0)
-    idle = n_stored - n_hidden
-    gamma = jnp.concatenate([gamma, jnp.zeros((idle, n_inputs), dtype)])
-    alpha = jnp.concatenate([alpha, jnp.full(idle, IDLE_BIAS, dtype)])
     # stored input-major: under vmap each input's N weights are contiguous per rollout
-    return ElmState(gamma.T, alpha, jnp.zeros(n_stored, dtype))
+    return ElmState(gamma.T, alpha, jnp.zeros(n_hidden, dtype))
+
+
+def lanes_last(block: ElmState) -> tuple[ElmLanes, ElmLanes]:
+    """A lane block's ELM states (leaves with a leading lane axis) with the lanes moved
+    innermost, and the ``vmap`` axes of that layout."""
+    return ElmLanes(*(jnp.moveaxis(a, 0, -1) for a in block)), ElmLanes(2, 1, 1)
 
 
 def hidden(state: ElmState, x: jax.Array) -> jax.Array:
-    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``;
-    exactly 0 for idle nodes (:data:`IDLE_BIAS`).
+    """Hidden-layer output ``H = sigmoid(gamma x + alpha)`` (eq. 35), shape ``(N,)``.
 
     The sigmoid is evaluated as ``(1 + tanh(z/2)) / 2``, the same function to a few ulp:
     XLA vectorises ``tanh``, while its ``logistic`` costs about three times as much here.
     """
-    z = state.alpha
-    for q in range(state.gamma.shape[0]):  # four elementwise adds, left to right
-        z = z + state.gamma[q] * x[q]
+    if isinstance(state, ElmLanes):
+        return _hidden_in_lanes(state.gamma, state.alpha, x)
+    return _hidden(state.gamma, state.alpha, x)
+
+
+def _hidden(gamma, alpha, x):
+    z = alpha
+    for q in range(gamma.shape[0]):  # four elementwise adds, left to right
+        z = z + gamma[q] * x[q]
     return 0.5 + 0.5 * jnp.tanh(0.5 * z)
 
 
 def estimate(state: ElmState, H: jax.Array) -> jax.Array:
     """Network output ``H . beta_hat`` (eq. 36).
 
-    A reduction, not :func:`~ipcjax._ordered.ordered_sum`: a chain of adds reads the ``N``
-    columns of the lane block one by one (strided); the reduction made ELM-HNFTSM 8-15 %
-    faster in one-device A/Bs (docs/performance.md). Its order may depend on the array's
-    shape, but every sweep and batch runs the platform's one lane width
-    (:data:`ipcjax.sim.batch.LANES`), so a rollout's numbers still do not depend on the
-    chunk it runs in. The scalar program of one rollout (``ipcjax.simulate``) reduces in
-    its own order and agrees with its sweep row to rounding (about 1e-13).
+    A reduction, not :func:`~ipcjax._ordered.ordered_sum`: a chain of adds read the ``N``
+    columns of a node-innermost lane block one by one (strided); the reduction made
+    ELM-HNFTSM 8-15 % faster in one-device A/Bs (docs/performance.md). Its order may
+    depend on the array's shape, but every sweep and batch runs the platform's one lane
+    width (:data:`ipcjax.sim.batch.LANES`), so a rollout's numbers still do not depend on
+    the chunk it runs in. The scalar program of one rollout (``ipcjax.simulate``) reduces
+    in its own order and agrees with its sweep row to rounding (about 1e-13).
     """
+    if isinstance(state, ElmLanes):
+        return _estimate_in_lanes(state.beta, H)
     return jnp.sum(H * state.beta, axis=-1)
 
 
@@ -99,7 +98,14 @@ def update(state: ElmState, H: jax.Array, rate: jax.Array, dt) -> ElmState:
     ``rate`` is ``eta (g1 + mu g2) S`` for the Lyapunov law and ``eta psi1 |S|`` for the
     paper's eq. (41) (see :mod:`ipcjax.control.smc`).
     """
-    return state._replace(beta=state.beta + dt * _own_kernel(rate) * H)
+    rate = _own_kernel(rate)
+    if isinstance(state, ElmLanes):
+        return state._replace(beta=_update_in_lanes(state.beta, H, rate, dt))
+    return state._replace(beta=_update(state.beta, H, rate, dt))
+
+
+def _update(beta, H, rate, dt):
+    return beta + dt * rate * H
 
 
 def _own_kernel(x: jax.Array) -> jax.Array:
@@ -113,3 +119,46 @@ def _own_kernel(x: jax.Array) -> jax.Array:
     the CPU, and it does not fuse a reduction into a later elementwise kernel.
     """
     return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
+
+
+# The lanes-innermost batching rules of ElmLanes. Each gets its arguments with the lane
+# axis at the front (custom_vmap moves it there); moving it back innermost undoes that
+# move, and XLA removes the pair of transposes, so the kernels read the carried arrays as
+# they are. Per-lane scalars broadcast along the node axis as whole vectors.
+def _lanes_inner(args, batched, size):
+    """Each argument with its lane axis innermost (an unbatched one broadcast)."""
+    return [
+        jnp.moveaxis(a, 0, -1) if b else jnp.broadcast_to(a, (*jnp.shape(a), size))
+        for a, b in zip(args, batched, strict=True)
+    ]
+
+
+@jax.custom_batching.custom_vmap
+def _hidden_in_lanes(gamma, alpha, x):
+    return _hidden(gamma, alpha, x)
+
+
+@_hidden_in_lanes.def_vmap
+def _(size, batched, gamma, alpha, x):
+    return _hidden(*_lanes_inner((gamma, alpha, x), batched, size)).T, True
+
+
+@jax.custom_batching.custom_vmap
+def _estimate_in_lanes(beta, H):
+    return jnp.sum(H * beta, axis=-1)
+
+
+@_estimate_in_lanes.def_vmap
+def _(size, batched, beta, H):
+    beta, H = _lanes_inner((beta, H), batched, size)
+    return jnp.sum(H * beta, axis=0), True
+
+
+@jax.custom_batching.custom_vmap
+def _update_in_lanes(beta, H, rate, dt):
+    return _update(beta, H, rate, dt)
+
+
+@_update_in_lanes.def_vmap
+def _(size, batched, beta, H, rate, dt):
+    return _update(*_lanes_inner((beta, H, rate, dt), batched, size)).T, True

@@ -66,7 +66,7 @@ def hierarchical_smc(
         if elm_law is None:
             return ()
         dtype = model.dt.dtype
-        return elm.init(key, n_hidden, 4, dtype, elm.padded_nodes(n_hidden, dtype))
+        return elm.init(key, n_hidden, 4, dtype)
 
     def step(gains, model: Model, state, x, t):
         del t
@@ -108,5 +108,9 @@ def hierarchical_smc(
         return u_smc - d_hat, elm.update(state, H, rate, model.dt), ControlInfo(S, d_hat)
 
     return Controller(
-        init=init, step=step, estimates_disturbance=elm_law is not None, quick_init=True
+        init=init,
+        step=step,
+        estimates_disturbance=elm_law is not None,
+        quick_init=True,
+        block_layout=None if elm_law is None else elm.lanes_last,
     )

@@ -44,7 +44,7 @@ from ipcjax.control.base import Controller
 from ipcjax.control.registry import make
 from ipcjax.errors import BadInput
 from ipcjax.sim import loop
-from ipcjax.sim.compile_options import run_compiler_options, start_compiler_options
+from ipcjax.sim.compile_options import avx512, run_compiler_options, start_compiler_options
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams
 
@@ -141,6 +141,10 @@ def block_run(
     if by_component:
         carry = carry._replace(state=tuple(carry.state.T))
     axes = jax.tree.map(lambda _: 0, carry)._replace(k=None)  # vmap's, over the lanes
+    layout = make(config.controller).block_layout
+    if layout is not None:  # the controller's own layout of its state in a block
+        state, state_axes = layout(carry.controller)
+        carry, axes = carry._replace(controller=state), axes._replace(controller=state_axes)
 
     def rollout_carry(c: loop.Carry) -> loop.Carry:  # what loop.step and loop.finish take
         return c._replace(state=jnp.stack(c.state)) if by_component else c
@@ -164,7 +168,9 @@ def block_run(
 
 def _state_by_component(config: SimConfig) -> bool:
     """Whether a block carries the plant state as four lane vectors (``x``, ``xdot``,
-    ``theta``, ``thetadot``) rather than one ``(lanes, 4)`` array: in float32 only.
+    ``theta``, ``thetadot``) rather than one ``(lanes, 4)`` array: in float32, and in
+    float64 too where the run program uses 512-bit vectors (AVX-512,
+    :mod:`ipcjax.sim.compile_options`).
 
     A speed choice; the numbers agree to rounding (XLA fuses the two differently). The
     kernels that read one component of the state (the metrics, the failure test) read it
@@ -173,9 +179,11 @@ def _state_by_component(config: SimConfig) -> bool:
     each of those kernels, which costs float64 more. Measured on the AMD EPYC (one device,
     1 024 lanes, M steps/s, docs/performance.md, "Sixth round"): float32 ELM-HNFTSM
     8.4-8.7 -> 9.5-9.7 and HNFTSM 16.2-16.7 -> 18.9-19.8; float64 4.6-4.8 -> 4.4 and
-    9.3-9.6 -> 8.0-8.2.
+    9.3-9.6 -> 8.0-8.2. With 512-bit vectors float64 gains from it too (the AVX-512 EPYC,
+    two devices, batch 4 096: ELM-HNFTSM 13.9-15.6 -> 20.1-21.4, HNFTSM 36-42 -> 42-55,
+    "Ninth round").
     """
-    return jnp.dtype(config.dtype) == jnp.float32
+    return jnp.dtype(config.dtype) == jnp.float32 or avx512()
 
 
 def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:

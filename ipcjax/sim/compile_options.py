@@ -7,6 +7,10 @@
 - The run program (steps and metrics) is compiled without XLA:CPU's YNNPACK fusions: the
   one it formed, the ELM's output ``H . beta`` (a multiply and a row sum over the nodes of
   each lane), ran slower than XLA's own loop.
+- On a CPU with AVX-512 the run program uses 512-bit vectors (XLA:CPU prefers 256-bit
+  ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.3-1.5x and HNFTSM 1.4x
+  faster in float64 (docs/performance.md, "Ninth round"). Elementwise arithmetic rounds
+  the same at any vector width.
 
 Every option is an XLA ``DebugOptions`` field, and such fields come and go between jaxlib
 releases (``pyproject.toml`` allows any jax from 0.4.30): an option this jaxlib does not know
@@ -22,7 +26,7 @@ import numpy as np
 
 from ipcjax.control.base import Controller
 
-__all__ = ["start_compiler_options", "run_compiler_options", "known"]
+__all__ = ["start_compiler_options", "run_compiler_options", "known", "avx512"]
 
 _QUICK_START = {"cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}}
 _RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": ""}}
@@ -59,6 +63,20 @@ def start_compiler_options(platform: str, controller: Controller) -> dict:
     return known(_QUICK_START.get(platform, {})) if controller.quick_init else {}
 
 
+@functools.cache
+def avx512() -> bool:
+    """Whether this CPU has AVX-512 (``avx512f`` in ``/proc/cpuinfo``; False where there
+    is no such file)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and "avx512f" in line.split() for line in f)
+    except OSError:
+        return False
+
+
 def run_compiler_options(platform: str) -> dict:
     """XLA options for the run program on ``platform``."""
-    return known(_RUN.get(platform, {}))
+    options = dict(_RUN.get(platform, {}))
+    if platform == "cpu" and avx512():
+        options["xla_cpu_prefer_vector_width"] = 512
+    return known(options)

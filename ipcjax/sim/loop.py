@@ -147,6 +147,8 @@ def _hold(keep: jax.Array, old: jax.Array, new: jax.Array) -> jax.Array:
     (float32 ELM-HNFTSM 8.8 -> 9.5-9.7 M steps/s with the blend, docs/performance.md,
     "Sixth round").
     """
+    if new is old:  # a leaf the step did not change (the ELM's features): nothing to hold
+        return new
     if new.ndim == 0 or not jnp.issubdtype(new.dtype, jnp.floating):
         return jnp.where(keep, old, new)
     return _blend(keep, old, new)
