@@ -489,22 +489,28 @@ def test_a_signal_while_jax_is_imported_is_one_line_and_128_plus_signal(signum, 
     quit_while_importing): the signal, sent as soon as it is there, arrives during the
     seconds of importing JAX. Before, SIGINT printed a KeyboardInterrupt traceback from
     inside that import and SIGTERM ended the process without a word."""
-    proc = subprocess.Popen(
-        [sys.executable, *command],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=Path(__file__).parents[1],
-    )
-    deadline = time.monotonic() + scaled(60)
-    while not _catches_sigterm(proc.pid) and proc.poll() is None:
-        assert time.monotonic() < deadline, "no SIGTERM handler appeared"
-        time.sleep(0.002)
-    # the phase this test is about: XLA's library is not loaded yet
-    jax_loaded = "xla_extension" in _maps(proc.pid) or "jaxlib" in _maps(proc.pid)
-    proc.send_signal(signum)
-    _, err = proc.communicate(timeout=scaled(120))
-    assert not jax_loaded, "the handler appeared only after JAX was imported"
+    # On a loaded machine this process may see the handler only after the child has
+    # imported JAX (it polls every 2 ms but may not be scheduled): that run missed the
+    # phase, so try again, three times at most.
+    for _ in range(3):
+        proc = subprocess.Popen(
+            [sys.executable, *command],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=Path(__file__).parents[1],
+        )
+        deadline = time.monotonic() + scaled(60)
+        while not _catches_sigterm(proc.pid) and proc.poll() is None:
+            assert time.monotonic() < deadline, "no SIGTERM handler appeared"
+            time.sleep(0.002)
+        # the phase this test is about: XLA's library is not loaded yet
+        jax_loaded = "xla_extension" in _maps(proc.pid) or "jaxlib" in _maps(proc.pid)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=scaled(120))
+        if not jax_loaded:
+            break
+    assert not jax_loaded, "the handler appeared only after JAX was imported, three times"
     assert proc.returncode == 128 + signum, err
     assert err.strip().splitlines() == [f"ipcjax: interrupted by {signum.name}"], err
 

@@ -33,13 +33,25 @@ PLATFORM = json.loads((DATA / "reference_platform.json").read_text())
 
 
 def _cpu() -> str:
+    """The CPU's model name and its widest vector instructions: the model name alone
+    ("AMD EPYC") names CPUs with and without AVX-512, for which the run program is
+    compiled differently (512-bit vectors, another float64 state layout)."""
     try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
     except OSError:
-        pass
-    return platform.processor()
+        return platform.processor()
+    name = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in info.splitlines()
+            if line.startswith("model name")
+        ),
+        platform.processor(),
+    )
+    flags = next((line.split() for line in info.splitlines() if line.startswith("flags")), [])
+    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+    return f"{name} ({isa})"
 
 
 HERE = {
