@@ -477,6 +477,17 @@ def _maps(pid: int) -> str:
         return ""
 
 
+# The command as a user's terminal starts it, with SIGINT and SIGTERM at their defaults,
+# then exec'd in the same process. A test run started with `cmd &` from a script inherits
+# SIGINT ignored, and ipcjax rightly leaves an ignored SIGINT ignored (`nohup`, `cmd &`).
+_WITH_DEFAULT_SIGNALS = (
+    "import os, signal, sys\n"
+    "for s in (signal.SIGINT, signal.SIGTERM):\n"
+    "    signal.signal(s, signal.SIG_DFL)\n"
+    "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])\n"
+)
+
+
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux's /proc")
 @pytest.mark.parametrize(
     "command",
@@ -489,28 +500,22 @@ def test_a_signal_while_jax_is_imported_is_one_line_and_128_plus_signal(signum, 
     quit_while_importing): the signal, sent as soon as it is there, arrives during the
     seconds of importing JAX. Before, SIGINT printed a KeyboardInterrupt traceback from
     inside that import and SIGTERM ended the process without a word."""
-    # On a loaded machine this process may see the handler only after the child has
-    # imported JAX (it polls every 2 ms but may not be scheduled): that run missed the
-    # phase, so try again, three times at most.
-    for _ in range(3):
-        proc = subprocess.Popen(
-            [sys.executable, *command],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=Path(__file__).parents[1],
-        )
-        deadline = time.monotonic() + scaled(60)
-        while not _catches_sigterm(proc.pid) and proc.poll() is None:
-            assert time.monotonic() < deadline, "no SIGTERM handler appeared"
-            time.sleep(0.002)
-        # the phase this test is about: XLA's library is not loaded yet
-        jax_loaded = "xla_extension" in _maps(proc.pid) or "jaxlib" in _maps(proc.pid)
-        proc.send_signal(signum)
-        _, err = proc.communicate(timeout=scaled(120))
-        if not jax_loaded:
-            break
-    assert not jax_loaded, "the handler appeared only after JAX was imported, three times"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _WITH_DEFAULT_SIGNALS, *command],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).parents[1],
+    )
+    deadline = time.monotonic() + scaled(60)
+    while not _catches_sigterm(proc.pid) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no SIGTERM handler appeared"
+        time.sleep(0.002)
+    # the phase this test is about: XLA's library is not loaded yet
+    jax_loaded = "xla_extension" in _maps(proc.pid) or "jaxlib" in _maps(proc.pid)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=scaled(120))
+    assert not jax_loaded, "the handler appeared only after JAX was imported"
     assert proc.returncode == 128 + signum, err
     assert err.strip().splitlines() == [f"ipcjax: interrupted by {signum.name}"], err
 
