@@ -34,7 +34,8 @@ class ElmLanes(ElmState):
     rules. JAX's would move the lanes to the front wherever a node array meets a per-lane
     scalar, so XLA read every node array strided; with the lanes innermost, each of the
     ``N`` nodes is a contiguous vector over the lanes, at full vector width in either
-    precision (float32 ELM-HNFTSM 1.5x faster, docs/performance.md, "Ninth round").
+    precision (float32 ELM-HNFTSM 39.7 -> 55.1 M steps/s with 512-bit vectors,
+    docs/performance.md, "Ninth round").
     Forward only: these rules have no reverse mode (the lane blocks are not
     differentiated; gradients go through the rollout layout).
     """

@@ -8,9 +8,9 @@
   one it formed, the ELM's output ``H . beta`` (a multiply and a row sum over the nodes of
   each lane), ran slower than XLA's own loop.
 - On a CPU with AVX-512 the run program uses 512-bit vectors (XLA:CPU prefers 256-bit
-  ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.3-1.5x and HNFTSM 1.4x
-  faster in float64 (docs/performance.md, "Ninth round"). Elementwise arithmetic rounds
-  the same at any vector width.
+  ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.2-1.3x and HNFTSM 1.3x
+  faster in float64, 1.1-1.4x and 1.6x in float32 (docs/performance.md, "Ninth round").
+  Elementwise arithmetic rounds the same at any vector width.
 
 Every option is an XLA ``DebugOptions`` field, and such fields come and go between jaxlib
 releases (``pyproject.toml`` allows any jax from 0.4.30): an option this jaxlib does not know
