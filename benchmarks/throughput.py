@@ -51,6 +51,7 @@ from _results import write_section  # noqa: E402
 import ipcjax  # noqa: E402,F401  (one host device per core)
 from ipcjax import _compiles  # noqa: E402
 from ipcjax.control import elm  # noqa: E402
+from ipcjax.sim import compile_options  # noqa: E402
 from ipcjax.sim.compile_options import run_compiler_options  # noqa: E402
 from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
 from ipcjax.sweep.population import evaluate, evaluate_points, sweep_lanes  # noqa: E402
@@ -285,14 +286,8 @@ print([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()
 def cpu_name() -> str:
     """The CPU's model name and its widest vector instructions (the model name alone does
     not tell two AMD EPYCs with and without AVX-512 apart, and their last bits differ)."""
-    info = Path("/proc/cpuinfo")
-    if not info.exists():
-        return platform.processor()
-    text = info.read_text()
-    name = re.search(r"^model name\s*:\s*(.*)$", text, re.M)
-    flags = set((re.search(r"^flags\s*:\s*(.*)$", text, re.M) or ["", ""])[1].split())
-    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
-    return f"{name[1].strip() if name else platform.processor()}, {isa}"
+    name, isa = compile_options.cpu()
+    return name if isa is None else f"{name}, {isa}"
 
 
 def peak_rss_mib(batch, T) -> float:

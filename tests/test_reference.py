@@ -25,6 +25,8 @@ import jaxlib
 import pytest
 from timeouts import scaled
 
+from ipcjax.sim import compile_options
+
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
 import reference_cases  # noqa: E402
@@ -33,25 +35,10 @@ PLATFORM = json.loads((DATA / "reference_platform.json").read_text())
 
 
 def _cpu() -> str:
-    """The CPU's model name and its widest vector instructions: the model name alone
-    ("AMD EPYC") names CPUs with and without AVX-512, for which the run program is
-    compiled differently (512-bit vectors, another float64 state layout)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            info = f.read()
-    except OSError:
-        return platform.processor()
-    name = next(
-        (
-            line.split(":", 1)[1].strip()
-            for line in info.splitlines()
-            if line.startswith("model name")
-        ),
-        platform.processor(),
-    )
-    flags = next((line.split() for line in info.splitlines() if line.startswith("flags")), [])
-    isa = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
-    return f"{name} ({isa})"
+    """The CPU's model name and, where known, its widest vector instructions
+    (:func:`ipcjax.sim.compile_options.cpu`)."""
+    name, isa = compile_options.cpu()
+    return name if isa is None else f"{name} ({isa})"
 
 
 HERE = {

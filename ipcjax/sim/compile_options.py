@@ -20,13 +20,14 @@ is dropped after one tiny test compilation, not passed on to fail every sweep.
 from __future__ import annotations
 
 import functools
+import platform
 
 import jax
 import numpy as np
 
 from ipcjax.control.base import Controller
 
-__all__ = ["start_compiler_options", "run_compiler_options", "known", "avx512"]
+__all__ = ["start_compiler_options", "run_compiler_options", "known", "avx512", "cpu"]
 
 _QUICK_START = {"cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}}
 _RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": ""}}
@@ -64,14 +65,27 @@ def start_compiler_options(platform: str, controller: Controller) -> dict:
 
 
 @functools.cache
-def avx512() -> bool:
-    """Whether this CPU has AVX-512 (``avx512f`` in ``/proc/cpuinfo``; False where there
-    is no such file)."""
+def cpu() -> tuple[str, str | None]:
+    """This CPU's model name and its widest vector instructions (``"AVX-512"``,
+    ``"AVX2"`` or ``"no AVX2"``), from ``/proc/cpuinfo``; where there is no such file,
+    ``platform.processor()`` and ``None``. The model name alone ("AMD EPYC") names CPUs
+    with and without AVX-512, for which the run program is compiled differently."""
     try:
         with open("/proc/cpuinfo") as f:
-            return any(line.startswith("flags") and "avx512f" in line.split() for line in f)
+            lines = f.read().splitlines()
     except OSError:
-        return False
+        return platform.processor(), None
+    name = next(
+        (line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+        platform.processor(),
+    )
+    flags = next((line.split() for line in lines if line.startswith("flags")), [])
+    return name, "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+
+
+def avx512() -> bool:
+    """Whether this CPU has AVX-512 (``avx512f`` in ``/proc/cpuinfo``)."""
+    return cpu()[1] == "AVX-512"
 
 
 def run_compiler_options(platform: str) -> dict:
