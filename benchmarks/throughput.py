@@ -248,6 +248,8 @@ _FRESH_COMPILE = """
 import sys, time
 sys.path.insert(0, sys.argv[2])
 from throughput import _design, evaluate
+if len(sys.argv) > 3:  # another structure first, so that the process's own first calls are paid
+    evaluate(_design(sys.argv[3], 256, 0.37, "float32"), chunk_size=256)
 d = _design(sys.argv[1], 256, 0.37)  # warm_sweep_seconds' design
 t = time.perf_counter(); evaluate(d, chunk_size=256); first = time.perf_counter() - t
 t = time.perf_counter(); evaluate(d, chunk_size=256); second = time.perf_counter() - t
@@ -255,14 +257,17 @@ print(first - second)
 """
 
 
-def fresh_compile_seconds(controller, runs=3) -> list[float]:
-    """Compilation of the first structure in ``runs`` fresh processes, one after another
-    (first sweep minus the second; everything the first sweep compiles, JAX's own first
-    calls included): on this machine one measurement wanders by up to 30 %."""
+def fresh_compile_seconds(controller, runs=3, after=None) -> list[float]:
+    """Compilation of a structure in ``runs`` fresh processes, one after another (first
+    sweep minus the second; everything the first sweep compiles): the process's first
+    structure, which also pays JAX's and XLA's first calls in a process, or with ``after``
+    (a controller) a further one, after a float32 sweep of ``after`` (no trace of the
+    plant in float64 to reuse). On this machine one measurement wanders by up to 30 %."""
     out = []
     for _ in range(runs):
         r = subprocess.run(
-            [sys.executable, "-c", _FRESH_COMPILE, controller, str(HERE)],
+            [sys.executable, "-c", _FRESH_COMPILE, controller, str(HERE)]
+            + ([after] if after else []),
             capture_output=True,
             text=True,
             check=True,
@@ -482,10 +487,15 @@ def main(argv=None) -> int:
                 else f"{n_compiled} programs compiled for the three)."
             )
         )
-        fresh = sorted(fresh_compile_seconds(c, 1 if args.smoke else 5))
+        runs = 1 if args.smoke else 5
+        fresh = sorted(fresh_compile_seconds(c, runs))
+        other = "hnftsm" if c == "elm-hnftsm" else "elm-hnftsm"
+        further = sorted(fresh_compile_seconds(c, runs, after=other))
         say(
-            f"  In {len(fresh)} fresh processes, the first structure: median "
-            f"{fresh[len(fresh) // 2]:.2f} s (" + ", ".join(f"{x:.2f}" for x in fresh) + " s)."
+            f"  In {runs} fresh processes, the first structure: median "
+            f"{fresh[runs // 2]:.2f} s (" + ", ".join(f"{x:.2f}" for x in fresh) + " s); "
+            f"in {runs} more, after a float32 {other} sweep (a further structure): median "
+            f"{further[runs // 2]:.2f} s (" + ", ".join(f"{x:.2f}" for x in further) + " s)."
         )
     compute, full = host_overhead(256, 0.1, 1) if args.smoke else host_overhead()
     share = max(full - compute, 0.0) / full

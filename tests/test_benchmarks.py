@@ -25,6 +25,7 @@ def test_throughput_smoke_run_checks_its_baselines_and_writes_its_table(tmp_path
     assert "Baselines checked against ipcjax first" in text
     assert "| elm-hnftsm | 64 |" in text and "| hnftsm | 64 |" in text
     assert "no recompilation" in text
+    assert "a further structure" in text
 
 
 @pytest.mark.heavy  # about 1 min; not in CI

@@ -17,6 +17,7 @@ import ipcjax
 from ipcjax import space
 from ipcjax.control.elm import _own_kernel
 from ipcjax.sim import batch, loop
+from ipcjax.sim.compile_options import avx512
 
 SPECIAL = [0.0, -0.0, 1.5, -2.25, 1e-30, -3e30, np.inf, -np.inf, np.nan]
 
@@ -118,12 +119,34 @@ def test_the_two_state_layouts_agree(monkeypatch, controller, dtype):
     )
 
     def run(by_component):
-        monkeypatch.setattr(batch, "_state_by_component", lambda config: by_component)
+        monkeypatch.setattr(batch, "_state_by_component", lambda config, platform: by_component)
         # a new function each time: jit's cache would return the other layout's trace
         return jax.jit(lambda p, k: batch.metrics_in_lanes(config, p, k, lanes))(params, keys)
 
     a, b = run(True), run(False)
     _agree_to_rounding(a, b, dtype)
+
+
+@pytest.mark.parametrize("platform", ["cpu", "gpu"])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_state_layout_follows_the_platform_the_block_is_compiled_for(platform, dtype):
+    """The float64 state is carried as four lane vectors only where the run program uses
+    512-bit vectors, which is a CPU with AVX-512: a GPU behind such a host keeps the
+    ``(lanes, 4)`` array. float32 is carried as four vectors everywhere. Read from the
+    block's ``while_loop`` (tracing only: no GPU is needed)."""
+    config, params = ipcjax.build("hnftsm", "shock", T=0.01, dtype=dtype)
+    lanes = 8
+    keys = jax.vmap(jax.random.key)(np.arange(lanes))
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    carry = batch.block_start(config, params, keys)
+    jaxpr = jax.make_jaxpr(lambda p, c: batch.block_run(config, p, c, platform=platform))(
+        params, carry
+    )
+    (loop_eqn,) = [e for e in jaxpr.jaxpr.eqns if e.primitive.name == "while"]
+    by_component = dtype == "float32" or (platform == "cpu" and avx512())
+    shapes = [v.aval.shape for v in loop_eqn.outvars]
+    assert ((lanes, 4) in shapes) == (not by_component)
+    assert batch._state_by_component(config, platform) == by_component
 
 
 def test_an_unchanged_leaf_is_not_held():

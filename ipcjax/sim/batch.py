@@ -44,7 +44,7 @@ from ipcjax.control.base import Controller
 from ipcjax.control.registry import make
 from ipcjax.errors import BadInput
 from ipcjax.sim import loop
-from ipcjax.sim.compile_options import avx512, run_compiler_options, start_compiler_options
+from ipcjax.sim.compile_options import run_compiler_options, start_compiler_options
 from ipcjax.sim.metrics import Metrics
 from ipcjax.sim.params import SimConfig, SimParams
 
@@ -121,7 +121,11 @@ def block_start(config: SimConfig, params: SimParams, keys: jax.Array) -> loop.C
 
 
 def block_run(
-    config: SimConfig, params: SimParams, carry: loop.Carry, n_steps: jax.Array | None = None
+    config: SimConfig,
+    params: SimParams,
+    carry: loop.Carry,
+    n_steps: jax.Array | None = None,
+    platform: str | None = None,
 ) -> Metrics:
     """Metrics of one block of rollouts stepped together from their initial carries
     (traceable, forward only; ``params`` and ``carry`` with a leading batch axis).
@@ -129,10 +133,12 @@ def block_run(
     ``n_steps``: the horizon in samples, a traced integer scalar (default: the static
     ``config.n_steps``). The run program takes it as an input, so that one compiled program
     serves every horizon of a structure; the numbers are the same either way.
+    ``platform``: the platform the block is compiled for (default: JAX's default backend),
+    which the layout of its plant state depends on (:func:`_state_by_component`).
     """
     n = config.n_steps if n_steps is None else jnp.asarray(n_steps, carry.k.dtype)
     params = jax.vmap(functools.partial(loop.cast, config))(params)
-    by_component = _state_by_component(config)
+    by_component = _state_by_component(config, platform or jax.default_backend())
     # Every lane is at the same sample, so the block carries one sample index, not one per
     # lane: XLA converted a per-lane int64 index to the time t_k in every kernel that read
     # it, and int64 -> float has no AVX2 instruction (those kernels ran at half the
@@ -166,11 +172,12 @@ def block_run(
     return jax.vmap(lambda p, ci: finish(p, rollout_carry(ci)), in_axes=(0, axes))(params, carry)
 
 
-def _state_by_component(config: SimConfig) -> bool:
-    """Whether a block carries the plant state as four lane vectors (``x``, ``xdot``,
-    ``theta``, ``thetadot``) rather than one ``(lanes, 4)`` array: in float32, and in
-    float64 too where the run program uses 512-bit vectors (AVX-512,
-    :mod:`ipcjax.sim.compile_options`).
+def _state_by_component(config: SimConfig, platform: str) -> bool:
+    """Whether a block on ``platform`` carries the plant state as four lane vectors
+    (``x``, ``xdot``, ``theta``, ``thetadot``) rather than one ``(lanes, 4)`` array: in
+    float32, and in float64 too where the run program uses 512-bit vectors (a CPU with
+    AVX-512, :func:`ipcjax.sim.compile_options.run_compiler_options`; not a GPU behind
+    such a host).
 
     A speed choice; the numbers agree to rounding (XLA fuses the two differently). The
     kernels that read one component of the state (the metrics, the failure test) read it
@@ -183,7 +190,8 @@ def _state_by_component(config: SimConfig) -> bool:
     two devices, batch 4 096: ELM-HNFTSM 13.9-15.6 -> 20.1-21.4, HNFTSM 36-42 -> 42-55,
     "Ninth round").
     """
-    return jnp.dtype(config.dtype) == jnp.float32 or avx512()
+    wide = run_compiler_options(platform).get("xla_cpu_prefer_vector_width") == 512
+    return jnp.dtype(config.dtype) == jnp.float32 or wide
 
 
 def block_metrics(config: SimConfig, params: SimParams, keys: jax.Array) -> Metrics:
@@ -222,6 +230,7 @@ def run_in_lanes(
     carry: loop.Carry,
     lanes: int | None = None,
     horizon: jax.Array | None = None,
+    platform: str | None = None,
 ) -> Metrics:
     """The metrics of a batch from its initial carries (traceable; the second half of
     :func:`metrics_in_lanes`).
@@ -229,11 +238,16 @@ def run_in_lanes(
     ``horizon``: the horizon in samples of each rollout, shape ``(B,)``, all equal (default:
     ``config.n_steps``, static). Given, it replaces ``config.n_steps``: an input split over
     the devices like the others, so the compiled program does not depend on it.
+    ``platform``: the one it is compiled for (:func:`block_run`).
     """
     lanes = _check_lanes(config, lanes)
     if horizon is None:
-        return _in_blocks(functools.partial(block_run, config), lanes, params, carry)
-    return _in_blocks(lambda p, c, n: block_run(config, p, c, n[0]), lanes, params, carry, horizon)
+        return _in_blocks(
+            lambda p, c: block_run(config, p, c, platform=platform), lanes, params, carry
+        )
+    return _in_blocks(
+        lambda p, c, n: block_run(config, p, c, n[0], platform), lanes, params, carry, horizon
+    )
 
 
 def metrics_in_lanes(
@@ -288,10 +302,13 @@ def _start_program(config: SimConfig, lanes: int, devices: tuple | None, control
 @functools.lru_cache(maxsize=64)
 def _run_program(config: SimConfig, lanes: int, devices: tuple | None, controller: Controller):
     del controller
+    platform = _platform(devices)
     return _compiled(
-        lambda params, carry, horizon: run_in_lanes(config, params, carry, lanes, horizon),
+        lambda params, carry, horizon: run_in_lanes(
+            config, params, carry, lanes, horizon, platform
+        ),
         devices,
-        run_compiler_options(_platform(devices)),
+        run_compiler_options(platform),
     )
 
 
