@@ -638,3 +638,28 @@ def test_the_run_program_uses_512_bit_vectors_only_on_avx512():
     width = run_compiler_options("cpu").get("xla_cpu_prefer_vector_width")
     assert width == (512 if avx512() else None)
     assert "xla_cpu_prefer_vector_width" not in run_compiler_options("gpu")
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_run_program_copies_nothing_at_each_step(dtype):
+    """The compiled run program's ``while_loop`` body (one step of a lane block) has no
+    ``copy``: XLA copied 6-8 carried vectors at every step before the run program was
+    compiled with region analysis in copy insertion (``ipcjax.sim.compile_options``)."""
+    import re
+
+    from ipcjax.control.registry import make
+    from ipcjax.sim import batch
+
+    config, params = ipcjax.build("hnftsm", "shock", T=0.01, dtype=dtype)
+    key, lanes = batch.without_horizon(config), 64
+    params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
+    carry = batch._start_program(key, lanes, None, make(config.controller))(
+        params, np.arange(lanes)
+    )
+    horizon = np.full(lanes, config.n_steps, jax.dtypes.canonicalize_dtype(np.int64))
+    run = batch._run_program(key, lanes, None, make(config.controller))
+    hlo = run.lower(params, carry, horizon).compile().as_text()
+    (body,) = re.findall(r"body=%([\w.\-]+)", hlo)
+    step = re.search(rf"^%{re.escape(body)} .*?^}}", hlo, re.S | re.M).group(0)
+    assert step.count(" fusion(") > 10  # the step's kernels are there
+    assert " copy(" not in step

@@ -7,6 +7,12 @@
 - The run program (steps and metrics) is compiled without XLA:CPU's YNNPACK fusions: the
   one it formed, the ELM's output ``H . beta`` (a multiply and a row sum over the nodes of
   each lane), ran slower than XLA's own loop.
+- The run program is compiled with XLA's region analysis in copy insertion
+  (``xla_cpu_copy_insertion_use_region_analysis``): without it XLA copied 6-8 of the
+  ``while_loop``'s carried vectors at the start of every step (the sample index, the
+  failure flag, state and metric vectors), with it none. HNFTSM float32 ran 1.14-1.22x
+  faster, ELM-HNFTSM float32 1.06x and float64 up to 1.09x, HNFTSM float64 the same
+  (docs/performance.md, "Tenth round"). Buffers only: the arithmetic is the same.
 - On a CPU with AVX-512 the run program uses 512-bit vectors (XLA:CPU prefers 256-bit
   ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.2-1.3x and HNFTSM 1.3x
   faster in float64, 1.1-1.4x and 1.6x in float32 (docs/performance.md, "Ninth round").
@@ -30,7 +36,12 @@ from ipcjax.control.base import Controller
 __all__ = ["start_compiler_options", "run_compiler_options", "known", "avx512", "cpu"]
 
 _QUICK_START = {"cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}}
-_RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": ""}}
+_RUN = {
+    "cpu": {
+        "xla_cpu_experimental_ynn_fusion_type": "",
+        "xla_cpu_copy_insertion_use_region_analysis": True,
+    }
+}
 
 
 @functools.cache
