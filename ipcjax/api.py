@@ -19,6 +19,7 @@ from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
+from ipcjax.sim.compile_options import rollout_compiler_options
 from ipcjax.sim.loop import RolloutResult, rollout
 from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
 
@@ -27,10 +28,17 @@ __all__ = ["build", "simulate", "run_one", "jit_rollout"]
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(named_scenario("nominal")))
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.cache
+def _scalar_program():
+    # built on first use: the options depend on the backend, which must not start at import
+    options = rollout_compiler_options(jax.default_backend())
+    return jax.jit(rollout, static_argnums=0, compiler_options=options)
+
+
 def jit_rollout(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResult:
-    """:func:`ipcjax.sim.loop`, compiled once per :class:`SimConfig`."""
-    return rollout(config, params, key)
+    """:func:`ipcjax.sim.loop.rollout`, compiled once per :class:`SimConfig` (the scalar
+    program, with :func:`ipcjax.sim.compile_options.rollout_compiler_options`)."""
+    return _scalar_program()(config, params, key)
 
 
 def build(

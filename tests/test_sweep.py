@@ -640,17 +640,27 @@ def test_the_run_program_uses_512_bit_vectors_only_on_avx512():
     assert "xla_cpu_prefer_vector_width" not in run_compiler_options("gpu")
 
 
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_the_run_program_copies_nothing_at_each_step(dtype):
-    """The compiled run program's ``while_loop`` body (one step of a lane block) has no
-    ``copy``: XLA copied 6-8 carried vectors at every step before the run program was
-    compiled with region analysis in copy insertion (``ipcjax.sim.compile_options``)."""
+def _step_of(compiled) -> str:
+    """The ``while_loop`` body of a compiled program with one loop (its HLO text)."""
     import re
 
+    hlo = compiled.as_text()
+    (body,) = re.findall(r"body=%([\w.\-]+)", hlo)
+    return re.search(rf"^%{re.escape(body)} .*?^}}", hlo, re.S | re.M).group(0)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_the_forward_programs_copy_nothing_at_each_step(dtype):
+    """The compiled run program's ``while_loop`` body (one step of a lane block) and the
+    scalar program's (one step of ``ipcjax.jit_rollout``) have no ``copy``: XLA copied
+    5-8 carried values at every step before they were compiled with region analysis in
+    copy insertion (``ipcjax.sim.compile_options``)."""
+    from ipcjax.api import _scalar_program
     from ipcjax.control.registry import make
     from ipcjax.sim import batch
 
     config, params = ipcjax.build("hnftsm", "shock", T=0.01, dtype=dtype)
+    scalar = _scalar_program().lower(config, params, jax.random.key(0)).compile()
     key, lanes = batch.without_horizon(config), 64
     params = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], lanes, 0), params)
     carry = batch._start_program(key, lanes, None, make(config.controller))(
@@ -658,8 +668,6 @@ def test_the_run_program_copies_nothing_at_each_step(dtype):
     )
     horizon = np.full(lanes, config.n_steps, jax.dtypes.canonicalize_dtype(np.int64))
     run = batch._run_program(key, lanes, None, make(config.controller))
-    hlo = run.lower(params, carry, horizon).compile().as_text()
-    (body,) = re.findall(r"body=%([\w.\-]+)", hlo)
-    step = re.search(rf"^%{re.escape(body)} .*?^}}", hlo, re.S | re.M).group(0)
-    assert step.count(" fusion(") > 10  # the step's kernels are there
-    assert " copy(" not in step
+    for step in (_step_of(run.lower(params, carry, horizon).compile()), _step_of(scalar)):
+        assert step.count(" fusion(") > 10  # the step's kernels are there
+        assert " copy(" not in step

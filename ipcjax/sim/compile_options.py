@@ -12,7 +12,8 @@
   ``while_loop``'s carried vectors at the start of every step (the sample index, the
   failure flag, state and metric vectors), with it none. HNFTSM float32 ran 1.14-1.22x
   faster, ELM-HNFTSM float32 1.06x and float64 up to 1.09x, HNFTSM float64 the same
-  (docs/performance.md, "Tenth round"). Buffers only: the arithmetic is the same.
+  (docs/performance.md, "Tenth round"). Buffers only: the arithmetic is the same. The
+  scalar program of one rollout gets it too (a 10 s rollout 8-9 % sooner).
 - On a CPU with AVX-512 the run program uses 512-bit vectors (XLA:CPU prefers 256-bit
   ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.2-1.3x and HNFTSM 1.3x
   faster in float64, 1.1-1.4x and 1.6x in float32 (docs/performance.md, "Ninth round").
@@ -33,15 +34,20 @@ import numpy as np
 
 from ipcjax.control.base import Controller
 
-__all__ = ["start_compiler_options", "run_compiler_options", "known", "avx512", "cpu"]
+__all__ = [
+    "start_compiler_options",
+    "run_compiler_options",
+    "rollout_compiler_options",
+    "known",
+    "avx512",
+    "cpu",
+]
 
 _QUICK_START = {"cpu": {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}}
-_RUN = {
-    "cpu": {
-        "xla_cpu_experimental_ynn_fusion_type": "",
-        "xla_cpu_copy_insertion_use_region_analysis": True,
-    }
-}
+# Every program that steps the loop forward: the lane blocks' run program and the scalar
+# program of one rollout.
+_FORWARD_LOOP = {"cpu": {"xla_cpu_copy_insertion_use_region_analysis": True}}
+_RUN = {"cpu": {"xla_cpu_experimental_ynn_fusion_type": "", **_FORWARD_LOOP["cpu"]}}
 
 
 @functools.cache
@@ -105,3 +111,10 @@ def run_compiler_options(platform: str) -> dict:
     if platform == "cpu" and avx512():
         options["xla_cpu_prefer_vector_width"] = 512
     return known(options)
+
+
+def rollout_compiler_options(platform: str) -> dict:
+    """XLA options for the scalar program of one rollout (``ipcjax.jit_rollout``) on
+    ``platform``: region analysis in copy insertion, as for the run program. The
+    differentiated programs keep XLA's defaults (their gradients ran no faster with it)."""
+    return known(_FORWARD_LOOP.get(platform, {}))
