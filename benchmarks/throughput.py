@@ -398,7 +398,7 @@ def main(argv=None) -> int:
     batches = (1024, 4096) if args.quick else (1024, 4096, 16384)
     T1, T2 = (0.25, 2.25) if args.quick else (0.5, 4.0)
     ref_batch, rss_batches = 4096, (1024, 16384)
-    rounds = 3
+    rounds = 5
     if args.smoke:
         batches, (T1, T2), ref_batch, rss_batches = (64,), (0.02, 0.05), 64, (64, 128)
         rounds = 1
@@ -426,9 +426,9 @@ def main(argv=None) -> int:
     )
     say()
     say(
-        f"{rounds} rounds; in each round ipcjax (float64, float32) and numba run in turn. "
-        "ipcjax's rate is the marginal one between each horizon's shortest time over every "
-        "round (3 calls per round); numba's the best of its rounds."
+        f"{rounds} rounds; in each round ipcjax (float64 and float32, in turn first) and "
+        "numba run in turn. ipcjax's rate is the marginal one between each horizon's "
+        "shortest time over every round (3 calls per round); numba's the best of its rounds."
     )
     say()
     say(
@@ -444,8 +444,9 @@ def main(argv=None) -> int:
             # (float32 HNFTSM once read 4.4x float64 that way)
             times = {"float64": {T1: np.inf, T2: np.inf}, "float32": {T1: np.inf, T2: np.inf}}
             nba = 0.0
-            for _ in range(rounds):
-                for dtype, best in times.items():
+            for r in range(rounds):
+                for dtype in ("float64", "float32")[:: 1 if r % 2 == 0 else -1]:
+                    best = times[dtype]
                     for T, t in jax_times(c, b, dtype, T1, T2).items():
                         best[T] = min(best[T], t)
                 if numba:
