@@ -52,7 +52,6 @@ import ipcjax  # noqa: E402,F401  (one host device per core)
 from ipcjax import _compiles  # noqa: E402
 from ipcjax.control import elm  # noqa: E402
 from ipcjax.sim import compile_options  # noqa: E402
-from ipcjax.sim.compile_options import run_compiler_options  # noqa: E402
 from ipcjax.sweep import Axis, SweepDesign, run_sweep  # noqa: E402
 from ipcjax.sweep.population import evaluate, evaluate_points, sweep_lanes  # noqa: E402
 
@@ -334,7 +333,7 @@ def step_cost(controller) -> dict:
     batch = jax.vmap(functools.partial(loop.cast, config))(batch)
     carry = jax.vmap(functools.partial(loop.init, config))(batch, keys)
     one = jax.jit(jax.vmap(lambda p, c: loop.step(config, p, c)[0]))
-    options = run_compiler_options(jax.default_backend())
+    options = compile_options.run_compiler_options(jax.default_backend())
     compiled = one.lower(batch, carry).compile(compiler_options=options)
     text = compiled.as_text()
     ops = ("round-nearest-even", "tanh", "exponential", "log", "power", "divide", "sine")
@@ -368,7 +367,8 @@ def peak_flops() -> float:
 
         return jax.lax.fori_loop(0, 500, body, v)
 
-    run = run.lower(x).compile(compiler_options=run_compiler_options(jax.default_backend()))
+    options = compile_options.run_compiler_options(jax.default_backend())
+    run = run.lower(x).compile(compiler_options=options)
     run(x).block_until_ready()
     seconds = _best(lambda: run(x).block_until_ready(), 5)
     return n_dev * 4096 * 500 * chains * (2 * depth + 2) / seconds

@@ -90,7 +90,11 @@ def estimate(state: ElmState, H: jax.Array) -> jax.Array:
     """
     if isinstance(state, ElmLanes):
         return _estimate_in_lanes(state.beta, H)
-    return jnp.sum(H * state.beta, axis=-1)
+    return _estimate(state.beta, H)
+
+
+def _estimate(beta, H, axis=-1):
+    return jnp.sum(H * beta, axis=axis)
 
 
 def update(state: ElmState, H: jax.Array, rate: jax.Array, dt) -> ElmState:
@@ -146,13 +150,12 @@ def _(size, batched, gamma, alpha, x):
 
 @jax.custom_batching.custom_vmap
 def _estimate_in_lanes(beta, H):
-    return jnp.sum(H * beta, axis=-1)
+    return _estimate(beta, H)
 
 
 @_estimate_in_lanes.def_vmap
 def _(size, batched, beta, H):
-    beta, H = _lanes_inner((beta, H), batched, size)
-    return jnp.sum(H * beta, axis=0), True
+    return _estimate(*_lanes_inner((beta, H), batched, size), axis=0), True
 
 
 @jax.custom_batching.custom_vmap
