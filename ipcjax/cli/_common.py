@@ -12,6 +12,7 @@ __all__ = [
     "Parser",
     "number",
     "positive_int",
+    "count",
     "seed",
     "name_value",
     "add_set_option",
@@ -100,6 +101,28 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be >= 1")
     return value
+
+
+def count(what: str):
+    """An argparse type for the count ``what`` of :data:`ipcjax.counts.COUNTS`: a whole
+    number inside its declared range, refused before any work is done."""
+    from ipcjax.counts import COUNTS, check_count
+    from ipcjax.errors import BadInput
+
+    COUNTS[what]  # a typo in a parser fails when the parser is built, not when used
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        try:
+            return check_count(what, value)
+        except BadInput as exc:  # "n_hidden = 10: must be ..." -> "10: must be ..."
+            raise argparse.ArgumentTypeError(str(exc).split(" = ", 1)[1]) from None
+
+    parse.__name__ = what  # argparse names the type in "invalid <name> value"
+    return parse
 
 
 def seed(text: str) -> int:
