@@ -13,6 +13,7 @@ __all__ = [
     "number",
     "positive_int",
     "count",
+    "path_text",
     "seed",
     "name_value",
     "add_set_option",
@@ -123,6 +124,13 @@ def count(what: str):
 
     parse.__name__ = what  # argparse names the type in "invalid <name> value"
     return parse
+
+
+def path_text(text: str) -> str:
+    """A file or folder path: not empty (``--out ""`` would silently mean the default)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: an empty path; give a file or folder name")
+    return text
 
 
 def seed(text: str) -> int:

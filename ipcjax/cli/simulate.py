@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import add_set_option, number, positive_int, seed
+from ipcjax.cli._common import add_set_option, number, path_text, positive_int, seed
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.cli._options import flag as flag_of
 from ipcjax.errors import BadInput
@@ -94,7 +94,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--float32", action="store_true", help="run in float32")
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
-    p.add_argument("--plot", metavar="FILE.png", help="write the four-panel response")
+    p.add_argument(
+        "--plot", type=path_text, metavar="FILE.png", help="write the four-panel response"
+    )
     p.set_defaults(func=run)
 
 

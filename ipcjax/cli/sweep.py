@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import positive_int
+from ipcjax.cli._common import path_text, positive_int
 
 __all__ = ["add_parsers", "check_output_folder", "CONFIRM_ROLLOUTS"]
 
@@ -30,7 +30,9 @@ def add_parsers(sub) -> None:
         "flight and prints the --resume command.",
     )
     p.add_argument("config", help="design file (TOML), see examples/")
-    p.add_argument("--out", default=None, help="output folder (default results/<config name>)")
+    p.add_argument(
+        "--out", type=path_text, default=None, help="output folder (default results/<config name>)"
+    )
     p.add_argument(
         "--resume", action="store_true", help="continue the sweep in --out: keep finished chunks"
     )

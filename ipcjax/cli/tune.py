@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import number, positive_int
+from ipcjax.cli._common import number, path_text, positive_int
 from ipcjax.cli._options import add_option_flags, controller_spec, given_options
 from ipcjax.errors import BadInput
 
@@ -57,7 +57,10 @@ def add_parser(sub) -> None:
         help="skip random search and CMA-ES (the gradient run only)",
     )
     p.add_argument(
-        "--out", default=None, help="output folder (default results/tuning/<controller>)"
+        "--out",
+        type=path_text,
+        default=None,
+        help="output folder (default results/tuning/<controller>)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")
     add_option_flags(p)  # the tuned structure's static options, from the declarations

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ipcjax.cli._common import LazyChoices, add_implausible_option, number, positive_int
+from ipcjax.cli._common import LazyChoices, add_implausible_option, number, path_text, positive_int
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.errors import BadInput
 
@@ -36,7 +36,7 @@ def _common(p):
         help="the preset the searched parameters modify",
     )
     p.add_argument("--T", type=number, default=10.0, help="horizon of every rollout, s")
-    p.add_argument("--out", default=None, help="output folder")
+    p.add_argument("--out", type=path_text, default=None, help="output folder")
     add_implausible_option(p)
     add_option_flags(p)  # the controller's own static options, from its declaration
 
