@@ -32,17 +32,20 @@ COUNTS: dict[str, Count] = {
     c.what: c
     for c in (
         # Each hidden node costs a weight row and an update per sample and per rollout: 10^4
-        # nodes is 100x the paper's ELM and about 1 MB of state per rollout.
-        Count("n_hidden", 10_000, "ELM hidden nodes; the paper uses 5-10"),
+        # nodes is 500x the paper's ELM and about 1 MB of state per rollout.
+        Count("n_hidden", 10_000, "ELM hidden nodes; the paper uses 20"),
         Count("rays", 10_000, "boundary rays, each a bisection of rollouts"),
         Count("starts", 10_000, "worst-case starts, one batch of rollouts each step"),
         Count("steps", 100_000, "optimiser steps"),
         Count("seeds", 10_000, "search seeds, one search each"),
         Count("bisections", 64, "bisection steps; 52 halve a float64 interval to its last bit"),
+        Count("grad_cost", 1_000, "rollouts a gradient counts as; measured 7-8"),
+        Count("grid", 1_000, "points per parameter of a scan; a 2-D grid is its square"),
         # A sweep keeps its rows in memory (about 200 bytes each in the table) and on disk.
         Count("rollouts", 10**8, "rollouts of one sweep, each a row of its table"),
         Count("n_points", 10**8, "points of a design, each a row of its table"),
         Count("samples", 10**8, "reliability samples, each a rollout"),
+        Count("rollout_steps", 10**12, "rollouts x samples of one run; ~10 h at 27 M/s on 2 cores"),
         Count("levels", 100, "subset-simulation levels; 100 levels of p0 = 0.1 reach 1e-100"),
         Count("chunk_size", 10**6, "rollouts per chunk, held in memory at once"),
         Count("elm_seeds", 10**6, "ELM seeds per design point"),

@@ -48,8 +48,10 @@ def load(module: str, beside: str | Path | None = None) -> None:
             sys.path.append(folder)
     try:
         importlib.import_module(module)
-    except ValueError:  # our own BadInput from inside the plugin: its message says why
-        raise
+    except BadInput as exc:  # ipcjax refused what the plugin registers: its message says why
+        raise BadInput(f"plugin {module!r}: {exc}") from None
+    except SystemExit as exc:  # a plugin does not decide that a command ends
+        raise BadInput(f"plugin {module!r}: called sys.exit({exc.code!r}) on import") from None
     except Exception as exc:  # the plugin's own failure, whatever it is: say which
         raise BadInput(
             f"plugin {module!r}: cannot be imported ({type(exc).__name__}: {_first_line(exc)})"
@@ -80,7 +82,7 @@ def load_installed() -> None:
             obj = ep.load()
             if callable(obj):  # "module:function": the function registers
                 obj()
-        except Exception as exc:  # a broken package must not stop every command
+        except (Exception, SystemExit) as exc:  # a broken package must not stop every command
             print(
                 f"ipcjax: installed plugin {ep.name!r} ({ep.value}) was not loaded: "
                 f"{type(exc).__name__}: {_first_line(exc)}",

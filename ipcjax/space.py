@@ -27,6 +27,7 @@ import functools
 import types
 from collections.abc import Mapping
 
+import jax
 import numpy as np
 
 from ipcjax._pytree import Range, check, is_concrete, param_specs, positive
@@ -273,6 +274,7 @@ def set(params: SimParams, name: str, value, label: str | None = None) -> SimPar
     ``label`` (what the user typed: ``--mass-scale``, a TOML key) or else ``name``.
     """
     i = _resolve(params, name)
+    _check_numeric(value, label or name)
     if is_concrete(value):
         i.check(value, label)
     if i.sets:
@@ -280,6 +282,23 @@ def set(params: SimParams, name: str, value, label: str | None = None) -> SimPar
             params = set(params, n, value, label or name)
         return params
     return _replace(params, i.path, value)
+
+
+def _check_numeric(value, label: str) -> None:
+    """Refuse what is not a number, an array of numbers or a tracer: a string (``"2"``,
+    which NumPy would read as 2.0 and JAX refuses deep inside a trace), a bool (a mass
+    scale of ``True``), ``None``."""
+    for leaf in jax.tree_util.tree_leaves(value, is_leaf=lambda x: x is None):
+        if isinstance(leaf, jax.core.Tracer):
+            continue
+        numeric = isinstance(leaf, (int, float, np.ndarray, np.generic, jax.Array))
+        if numeric and not isinstance(leaf, (bool, np.bool_)):
+            numeric = np.asarray(leaf).dtype.kind in "iuf"
+        if not numeric or isinstance(leaf, (bool, np.bool_)):
+            raise BadInput(
+                f"{label} = {leaf!r}: must be a number or an array of numbers "
+                f"(not a {type(leaf).__name__})"
+            )
 
 
 def sets_of(name: str) -> frozenset[str]:

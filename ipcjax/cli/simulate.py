@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -126,19 +127,27 @@ def run(args) -> int:
         if args.dt is not None and args.dt != values["dt"]:
             raise BadInput(f"--dt {args.dt:g} and --set dt={values['dt']:g} disagree: use one")
         args.dt = values.pop("dt")
+        dt_flag = "--set dt"
+    else:
+        dt_flag = "--dt"
     args.dt = 1e-3 if args.dt is None else args.dt
-    for flag, value in (("--dt", args.dt), ("--T", args.T)):
+    for flag, value in ((dt_flag, args.dt), ("--T", args.T)):
         if not value > 0 or math.isinf(value):
             raise BadInput(f"{flag} = {value:g}: must be > 0 s and finite")
-    if args.plot:
+    space.info("dt").check(args.dt, dt_flag)  # its plausible range too, before any work
+    if args.plot:  # checked before the rollout, not after it
         folder = Path(args.plot).parent
         if not folder.is_dir():
             raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
+        if Path(args.plot).is_dir():
+            raise BadInput(f"--plot {args.plot}: is a folder; give a file name, e.g. response.png")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} is not writable")
         from matplotlib.figure import Figure
 
         kinds = Figure().canvas.get_supported_filetypes()
         suffix = Path(args.plot).suffix.lstrip(".").lower()
-        if suffix and suffix not in kinds:  # checked before the rollout, not after it
+        if suffix and suffix not in kinds:
             raise BadInput(
                 f"--plot {args.plot}: {suffix!r} is not an image format "
                 f"(use one of {', '.join(sorted(kinds))})"
@@ -169,20 +178,6 @@ def run(args) -> int:
         f"controller {spec.label}  scenario {args.scenario}  seed {args.seed}  "
         f"T {args.T:g} s  dt {args.dt:g} s"
     ) + (f"  set {changed}" if changed else "")
-    if args.plot:
-        from ipcjax.figures import save_figure
-        from ipcjax.figures.response import response_figure
-
-        has_s = "gains.phi" in space.names(spec)  # a sliding surface has a boundary layer
-        fig = response_figure(
-            result.trajectory,
-            spec.label,
-            out["failed"],
-            out["failure_time"] or math.inf,
-            header.replace("  ", ", "),
-            s_unit=space.info("gains.phi", spec).unit if has_s else None,
-        )
-        save_figure(fig, args.plot)
     if args.json:
         print(json.dumps(out))
     else:
@@ -197,6 +192,21 @@ def run(args) -> int:
                 else (f"{value:.6g}" if isinstance(value, float) else str(value))
             )
             print(f"  {key:<{width}}{shown}")
-    if args.plot:  # on stderr with --json, so stdout stays one JSON object
+    if args.plot:  # after the metrics: a figure that cannot be written loses nothing
+        sys.stdout.flush()
+        from ipcjax.figures import save_figure
+        from ipcjax.figures.response import response_figure
+
+        has_s = "gains.phi" in space.names(spec)  # a sliding surface has a boundary layer
+        fig = response_figure(
+            result.trajectory,
+            spec.label,
+            out["failed"],
+            out["failure_time"] or math.inf,
+            header.replace("  ", ", "),
+            s_unit=space.info("gains.phi", spec).unit if has_s else None,
+        )
+        save_figure(fig, args.plot)
+        # on stderr with --json, so stdout stays one JSON object
         print(f"wrote {args.plot}", file=sys.stderr if args.json else sys.stdout)
     return 0

@@ -29,6 +29,7 @@ from ipcjax.control.gains import (
 )
 from ipcjax.control.lqr import lqr
 from ipcjax.control.smc import COMPOSITIONS, ELM_LAWS, SWITCHINGS, hierarchical_smc
+from ipcjax.counts import COUNTS
 from ipcjax.errors import BadInput
 
 __all__ = [
@@ -274,8 +275,84 @@ def _spec_from_items(name, options):
 
 @functools.cache
 def make(spec: ControllerSpec) -> Controller:
-    """The :class:`Controller` of a spec (one object per spec, so jit caches are shared)."""
-    return spec.entry.factory(**spec.option_dict())
+    """The :class:`Controller` of a spec (one object per spec, so jit caches are shared).
+
+    A controller of a user's own (registered from outside :mod:`ipcjax`) comes checked:
+    what its ``init`` and ``step`` raise, and a ``step`` whose outputs the loop cannot
+    carry, is bad input naming the controller and its module (:func:`_checked`).
+    """
+    e = spec.entry
+    controller = e.factory(**spec.option_dict())
+    if not _is_ours(e):
+        controller = _checked(controller, e)
+    return controller
+
+
+def _is_ours(e: Entry) -> bool:
+    return getattr(e.factory, "__module__", "").startswith("ipcjax.")
+
+
+def _checked(controller: Controller, e: Entry) -> Controller:
+    """``controller`` whose functions name it when they fail, and whose ``step`` outputs
+    are checked when first traced (shapes are static: the check costs nothing per sample).
+
+    The loop needs ``u`` a scalar force of a floating type (one rollout's ``step`` sees one
+    state ``x`` of shape (4,); sweeps ``vmap`` it), the next state of the same structure,
+    shapes and types as the state it was given (the scan carries it), and ``info.d_hat`` a
+    scalar where the controller estimates the disturbance (SPEC §8, ``estimation_rms``).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    who = f"controller {e.name!r} (from {getattr(e.factory, '__module__', '?')})"
+
+    def blamed(part, fn, *args):
+        from ipcjax.interrupt import Interrupted
+
+        try:
+            return fn(*args)
+        except Interrupted:  # a signal, not the controller's failure
+            raise
+        except BadInput as exc:  # the controller's own check, or ipcjax's on what it built
+            raise BadInput(exc if who in str(exc) else f"{who}: {exc}") from None
+        except SystemExit as exc:
+            raise BadInput(f"{who}: its {part} called sys.exit({exc.code!r})") from None
+        except Exception as exc:  # noqa: BLE001 - the user's code failed: say whose
+            first = (str(exc).splitlines() or [""])[0][:200]
+            raise BadInput(f"{who}: its {part} raised {type(exc).__name__}: {first}") from None
+
+    def shapes(tree):
+        return jax.tree.structure(tree), [
+            (jnp.shape(x), jnp.result_type(x)) for x in jax.tree.leaves(tree)
+        ]
+
+    def init(gains, model, key):
+        return blamed("init", controller.init, gains, model, key)
+
+    def step(gains, model, state, x, t):
+        out = blamed("step", controller.step, gains, model, state, x, t)
+        if not (isinstance(out, tuple) and len(out) == 3):
+            raise BadInput(
+                f"{who}: its step must return (u, state, info), not {type(out).__name__}"
+            )
+        u, new_state, info = out
+        if jnp.shape(u) != () or not jnp.issubdtype(jnp.result_type(u), jnp.floating):
+            raise BadInput(
+                f"{who}: its step returned u of shape {jnp.shape(u)} and type "
+                f"{jnp.result_type(u)}; u must be one force (shape (), a float), N"
+            )
+        if shapes(new_state) != shapes(state):
+            raise BadInput(
+                f"{who}: its step returned a state {shapes(new_state)[1]} unlike the state "
+                f"it was given {shapes(state)[1]}; the loop carries one structure"
+            )
+        if controller.estimates_disturbance and jnp.shape(getattr(info, "d_hat", None)) != ():
+            raise BadInput(
+                f"{who}: estimates_disturbance is set, so info.d_hat must be a scalar force"
+            )
+        return out
+
+    return controller._replace(init=init, step=step)
 
 
 # --- the paper's five controllers (SPEC §6) and the LQR baseline --------------------------
@@ -287,8 +364,10 @@ _SWITCHING = Option("sat", SWITCHINGS, doc="sat(S/phi) (Remark 2) or sign(S) (eq
 _ELM_LAW = Option("lyapunov", ELM_LAWS, doc="SPEC §5 law, or eqs. (37), (38), (41) as printed")
 _N_HIDDEN = Option(
     20,
-    check=lambda n: isinstance(n, int) and not isinstance(n, bool) and n >= 1,
-    allowed="an integer >= 1",
+    check=lambda n: (
+        isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= COUNTS["n_hidden"].maximum
+    ),
+    allowed=f"an integer in 1 ... {COUNTS['n_hidden'].maximum:,} ({COUNTS['n_hidden'].why})",
     doc="ELM hidden nodes N (paper: 20)",
 )
 _SMC_OPTIONS = {"composition": _COMPOSITION, "switching": _SWITCHING}

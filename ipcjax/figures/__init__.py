@@ -14,6 +14,10 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     kwargs.setdefault("dpi", 120)
-    fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
+        os.replace(tmp, path)
+    except BaseException:  # an interrupt or a folder in the way: no temporary file left
+        tmp.unlink(missing_ok=True)
+        raise
     return path

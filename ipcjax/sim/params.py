@@ -179,8 +179,18 @@ class SimParams:
 
 
 def n_steps_for(T: float, dt: float) -> int:
-    """Number of samples for horizon ``T`` (s) at ``dt`` (s); ``T`` must be a multiple of ``dt``."""
-    check("dt", dt, lambda v: v > 0, "> 0 s")
+    """Number of samples for horizon ``T`` (s) at ``dt`` (s); ``T`` must be a multiple of ``dt``.
+
+    ``dt`` is checked against its declared range and plausible range (1 us ... 0.1 s, the
+    ``dt`` field of :class:`SimParams`; :func:`ipcjax.space.implausible_allowed` widens it):
+    one zero-order-hold period of 0.5 s lets the pendulum fall between two samples.
+    """
+    from ipcjax import space  # space reads this module's declarations
+
+    for name, value in (("T", T), ("dt", dt)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise BadInput(f"{name} = {value!r}: must be a number of seconds")
+    space.info("dt").check(dt)
     check("T", T, lambda v: (v >= dt) & (v < float("inf")), f">= dt = {dt:g} s and finite")
     if T / dt > MAX_STEPS:
         raise BadInput(
