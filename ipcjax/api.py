@@ -12,6 +12,7 @@ import functools
 from collections.abc import Mapping
 
 import jax
+import numpy as np
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec, entry
@@ -21,7 +22,13 @@ from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim.compile_options import rollout_compiler_options
 from ipcjax.sim.loop import RolloutResult, rollout
-from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
+from ipcjax.sim.params import (
+    SimConfig,
+    SimParams,
+    check_initial_state,
+    check_seed,
+    n_steps_for,
+)
 
 __all__ = ["build", "simulate", "run_one", "jit_rollout"]
 
@@ -83,6 +90,15 @@ def build(
     else:
         options = {k: overrides.pop(k) for k in list(overrides) if k in entry(controller).options}
         spec = ControllerSpec(controller, **options)
+    if values is not None and not isinstance(values, Mapping):
+        raise BadInput(f"values = {values!r}: must be a mapping of names to numbers")
+    if gains is not None and not isinstance(gains, spec.entry.gains):
+        raise BadInput(
+            f"gains = {gains!r}: must be a {spec.entry.gains.__name__} (controller "
+            f"{spec.name}'s gains), or set single gains with values={{'gains.k1': ...}}"
+        )
+    if plant is not None and not isinstance(plant, PlantParams):
+        raise BadInput(f"plant = {plant!r}: must be a PlantParams")
     named = {}
     for key in list(overrides):
         if key in _SCENARIO_FIELDS or key == "mass_scale":
@@ -128,6 +144,7 @@ def simulate(
 
     With ``record=True`` the trajectory comes with it (the same program computes both).
     """
+    seed = check_seed(seed)
     config, params = build(controller, scenario, **kwargs)
     return run_one(config, params, jax.random.key(seed))
 
@@ -138,5 +155,15 @@ def run_one(config: SimConfig, params: SimParams, key: jax.Array) -> RolloutResu
     outside the failure limits is refused (:func:`~ipcjax.sim.params.check_initial_state`).
     Its metrics agree with the same rollout's row in a sweep to rounding (see
     :mod:`ipcjax.sim.batch`)."""
+    batched = [
+        name
+        for name, i in space.names(config.controller).items()
+        if not i.sets and np.ndim(space.get(params, name))
+    ]
+    if batched:  # one rollout's program: a batch of values is a sweep (ipcjax.sweep)
+        raise BadInput(
+            f"{batched[0]}: a batch of values; one rollout takes one value of each "
+            "parameter (a sweep runs a batch: ipcjax.sweep)"
+        )
     check_initial_state(params)
     return jit_rollout(config, params, key)

@@ -79,6 +79,32 @@ def test_the_python_api_refuses_what_is_not_a_number(kwargs, fragment):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize(
+    "kwargs, fragment",
+    [
+        ({"seed": -1}, "seed = -1: must be an integer in 0 ... 2^63 - 1"),
+        ({"seed": 2**64}, "seed = 18446744073709551616"),
+        ({"seed": 1.5}, "seed = 1.5"),
+        ({"seed": True}, "seed = True"),
+        ({"gains": 3}, "must be a HnftsmGains"),
+        ({"plant": 3}, "must be a PlantParams"),
+        ({"values": [1, 2]}, "must be a mapping"),
+        ({"values": {"plant.L": [0.2, 0.3]}}, "plant.L: a batch of values"),
+        ({"substeps": 5000}, "substeps = 5,000: must be in 1 ... 1,000"),
+    ],
+)
+def test_simulate_refuses_a_bad_seed_a_wrong_pytree_and_a_batch(kwargs, fragment):
+    with pytest.raises(BadInput) as info:
+        ipcjax.simulate("hnftsm", **{"T": 0.01, **kwargs})
+    assert fragment in str(info.value)
+
+
+def test_a_whole_float_seed_is_that_seed():
+    a = ipcjax.simulate("elm-hnftsm", T=0.01, seed=3.0).metrics.rms_theta
+    b = ipcjax.simulate("elm-hnftsm", T=0.01, seed=3).metrics.rms_theta
+    assert float(a) == float(b)
+
+
 def test_arrays_and_numpy_numbers_are_still_numbers():
     import numpy as np
 

@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import add_set_option, number, path_text, positive_int, seed
+from ipcjax.cli._common import add_set_option, count, number, path_text, seed
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.cli._options import flag as flag_of
 from ipcjax.errors import BadInput
@@ -82,7 +82,7 @@ def add_parser(sub) -> None:
         help="plant integrator over each sample (SPEC §2; euler for comparison only)",
     )
     p.add_argument(
-        "--substeps", type=positive_int, default=1, help="integration steps per control sample"
+        "--substeps", type=count("substeps"), default=1, help="integration steps per control sample"
     )
     p.add_argument(
         "--disturbance-channel",

@@ -18,6 +18,7 @@ import numpy as np
 
 from ipcjax._pytree import check, interval, param, positive, pytree_dataclass
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.integrate import INTEGRATORS, Integrator
@@ -37,6 +38,7 @@ __all__ = [
     "MAX_STEPS",
     "MAX_RECORDED_STEPS",
     "MAX_SEED",
+    "check_seed",
 ]
 
 DTYPES = ("float64", "float32")
@@ -99,8 +101,9 @@ class SimConfig:
                 f"n_steps = {self.n_steps}: a recorded trajectory (a plot) keeps every sample, "
                 f"at most {MAX_RECORDED_STEPS:.0e}; shorten T or do not record"
             )
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+        if not isinstance(self.substeps, int) or isinstance(self.substeps, bool):
             raise BadInput(f"substeps = {self.substeps!r}: must be an integer >= 1")
+        check_count("substeps", self.substeps)
         if self.n_steps * self.substeps > MAX_STEPS:  # the work is in integration steps
             raise BadInput(
                 f"substeps = {self.substeps}: {self.n_steps:,} samples x {self.substeps:,} "
@@ -176,6 +179,21 @@ class SimParams:
     limits: Limits = Limits()
     settling: Settling = Settling()
     surrogate: Surrogates = Surrogates()
+
+
+def check_seed(seed, label: str = "seed") -> int:
+    """``seed`` as an int if it is a whole number in 0 ... 2^63 - 1 (what
+    ``jax.random.key`` and NumPy's ``SeedSequence`` both take), else one-line
+    :class:`~ipcjax.errors.BadInput`. ``True`` and ``1.5`` are not seeds; ``3.0`` is 3."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, float, np.integer, np.floating)):
+        raise BadInput(f"{label} = {seed!r}: must be an integer in 0 ... 2^63 - 1")
+    if isinstance(seed, (float, np.floating)):
+        if not float(seed).is_integer():
+            raise BadInput(f"{label} = {seed!r}: must be an integer in 0 ... 2^63 - 1")
+        seed = int(seed)
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise BadInput(f"{label} = {int(seed)}: must be an integer in 0 ... 2^63 - 1")
+    return int(seed)
 
 
 def n_steps_for(T: float, dt: float) -> int:
