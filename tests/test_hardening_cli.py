@@ -263,3 +263,20 @@ def test_no_test_here_left_a_traced_controller_registered():
     # the controllers above were unregistered: the registry lists only what it had
     assert not any(n.startswith("user-") for n in ipcjax.registered())
     jax.clear_caches()
+
+
+@pytest.mark.parametrize(
+    "kwargs, fragment",
+    [
+        ({"seeds": 10**9}, "explore seeds = 1,000,000,000: must be in 1 ... 1,000,000"),
+        ({"seeds": 0}, "explore seeds = 0"),
+        ({"seed": -1}, "explore seed = -1"),
+        ({"seed": True}, "explore seed = True"),
+    ],
+)
+def test_the_explorer_session_bounds_its_seeds(kwargs, fragment):
+    from ipcjax.explorer import Session
+
+    with pytest.raises(BadInput) as info:
+        Session("elm-hnftsm", T=0.05, **kwargs)
+    assert fragment in str(info.value)

@@ -29,9 +29,11 @@ import pandas as pd
 from ipcjax import _compiles, space
 from ipcjax.api import build, run_one
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.explorer.controls import slider_range
 from ipcjax.sim.loop import RolloutResult
+from ipcjax.sim.params import check_seed
 from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.population import evaluate_points, local_devices
 from ipcjax.sweep.stats import summarize
@@ -112,10 +114,10 @@ class Session:
         if axis.size is None:
             raise BadInput(f"explore axis {axis.name}: needs values, or low, high and num")
         space.info(axis.name, self.spec)  # a name this controller lacks fails here
-        if not (isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1):
-            raise BadInput(f"explore seeds = {seeds!r}: must be an integer >= 1")
-        if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-            raise BadInput(f"explore seed = {seed!r}: must be an integer >= 0")
+        check_count("n_points", axis.size, f"explore axis {axis.name}: num")
+        seeds = check_count("elm_seeds", seeds, "explore seeds")
+        check_count("rollouts", axis.size * seeds, "explore axis values x seeds")
+        seed = check_seed(seed, "explore seed")
         self.scenario, self.T, self.dt, self.seed = scenario, T, dt, seed
         # A controller that draws nothing from its key (no ELM) gives one rollout per
         # value whatever the seed: repeating it would count one rollout several times.
