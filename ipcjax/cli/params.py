@@ -86,6 +86,13 @@ def run(args) -> int:
     for c, k, o in _options(args.controller):
         allowed = ", ".join(map(str, o.choices)) if o.choices else o.allowed
         print(f"  {c:<12}{k:<14}default {o.default!s:<14}{allowed}")
+    from ipcjax.counts import COUNTS
+
+    print("\ncounts (checked before any work):")
+    name_w = max(len(c.what) for c in COUNTS.values()) + 2
+    range_w = max(len(f"{c.minimum:,} ... {c.maximum:,}") for c in COUNTS.values()) + 2
+    for c in COUNTS.values():
+        print(f"  {c.what:<{name_w}}{f'{c.minimum:,} ... {c.maximum:,}':<{range_w}}{c.why}")
     print(
         "\nSet any name with `ipcjax simulate --set NAME=VALUE`, or sweep it as an axis "
         '(`[axes."gains.k1"]` in a design file). mass_scale sets both mass scales. A value '
