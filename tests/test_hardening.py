@@ -683,7 +683,9 @@ def test_survival_figure_uses_the_table_convention(monkeypatch):
     survivors = int((~df[df.controller == "hnftsm"].failed).sum())
     assert labels[0].startswith(f"hnftsm ({survivors} did not fail")
     assert "0.005 rad" in ax.get_title()
-    assert ax.get_legend().get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # outside
+    fig = made["settling_survival_theta"]
+    fig.canvas.draw()  # the legend sits below the axes, leaving the plot the figure's width
+    assert ax.get_legend().get_window_extent().y1 < ax.get_window_extent().y0
 
 
 def test_failure_rate_legend_names_every_controller(monkeypatch):

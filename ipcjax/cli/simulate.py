@@ -205,6 +205,7 @@ def run(args) -> int:
             out["failure_time"] or math.inf,
             header.replace("  ", ", "),
             s_unit=space.info("gains.phi", spec).unit if has_s else None,
+            params=params,
         )
         save_figure(fig, args.plot)
         # on stderr with --json, so stdout stays one JSON object

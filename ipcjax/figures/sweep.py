@@ -1,5 +1,8 @@
 """Figures of sweep results, written as PNG and PDF. Each says what it shows:
-axes with units, controllers, rollout counts and failures."""
+axes with units, controllers, rollout counts and failures.
+
+Legends sit below the axes, in columns (:func:`_legend_below`): five controllers and LQR
+with their counts fit there without taking width from the plot."""
 
 from __future__ import annotations
 
@@ -7,13 +10,14 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import matplotlib.ticker as mticker
+import matplotlib.transforms as mtransforms
 import numpy as np
 import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import spec_label
 from ipcjax.figures import save_figure
-from ipcjax.figures.ticks import is_scale, scale_axis
+from ipcjax.figures.ticks import PlainFormatter, is_scale, log_axis, plain_axis, scale_axis
 from ipcjax.sweep.stats import structure_keys, survival_curve, wilson_interval
 
 __all__ = ["write_figures"]
@@ -44,8 +48,51 @@ def _save(fig, out: Path, stem: str, written: list):
     plt.close(fig)
 
 
+# room under the axes for their tick labels and x label (one line at 10 pt), in inches;
+# a legend below the axes starts there
+_BELOW_AXES = 0.55
+_LEGEND_FONT = 7
+
+
+def _legend_columns(labels) -> int:
+    """Columns for a legend under a 9 in wide axes: as many as the longest label allows."""
+    longest = max(map(len, labels), default=0)
+    return max(1, min(len(labels), 3 if longest <= 38 else 2 if longest <= 62 else 1))
+
+
+def _legend_rows(labels) -> int:
+    return -(-len(labels) // _legend_columns(labels)) if labels else 0
+
+
+def _legend_below(ax, handles=None, labels=None):
+    """The legend under the axes (below their x label), centred, in columns; the figure
+    grows by the legend's rows, so that the legend takes none of the plot's width and
+    little of its height."""
+    if handles is None:
+        handles, labels = ax.get_legend_handles_labels()
+    elif labels is None:
+        labels = [h.get_label() for h in handles]
+    if not labels:
+        return None
+    fig = ax.figure
+    fig.set_figheight(fig.get_figheight() + 0.16 * _legend_rows(labels) + 0.15)
+    anchor = mtransforms.offset_copy(ax.transAxes, fig=fig, y=-_BELOW_AXES, units="inches")
+    return ax.legend(
+        handles,
+        labels,
+        fontsize=_LEGEND_FONT,
+        ncols=_legend_columns(labels),
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        bbox_transform=anchor,
+        borderaxespad=0.0,
+        frameon=False,
+        columnspacing=1.5,
+        handlelength=2.0,
+    )
+
+
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
-_STYLES = ("-", "--", "-.", ":")
 MAX_LEVELS = 64  # more distinct values than this (random designs): bin them
 
 
@@ -72,27 +119,42 @@ def _levels(values: pd.Series, name: str, bins: int | None = None) -> pd.Series:
 
 
 def _failure_vs_axis(df, axis, out, written):
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    """Failure rate per tested value of ``axis`` (or per bin of a random design), one marker
+    per controller and value, with its 95 % Wilson interval where a point holds several
+    rollouts; ``x`` over a point whose one rollout failed.
+
+    Markers only, no line between them: a rate is measured only at the tested values, and
+    a line would show rates in between that no rollout measured (between a value where
+    nothing failed and one where everything did, the threshold may lie anywhere). The
+    controllers are set slightly apart sideways so that equal rates stay distinguishable.
+    """
     level = _levels(df[axis], axis)
     binned = level.nunique() < df[axis].nunique()
     groups = list(_groups(df))
     lo, hi = float(df[axis].min()), float(df[axis].max())
-    handles = []
-    for j, (key, g) in enumerate(groups):
+    per_group, labels = [], []
+    for key, g in groups:
         per = g.groupby(level.loc[g.index]).failed.agg(["sum", "count"]).sort_index()
+        total = f"{int(per['sum'].sum())}/{len(g)} failed"
+        single = per["count"].max() == 1  # one rollout per point: pass or fail, no interval
+        per_group.append((per, single))
+        labels.append(
+            f"{key} ({total}; 1 rollout per point)"
+            if single
+            else f"{key} ({total}, >= {int(per['count'].min())} per point)"
+        )
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    handles = []
+    for j, ((per, single), label) in enumerate(zip(per_group, labels, strict=True)):
         rate = per["sum"] / per["count"]
-        # a small sideways offset per controller, so that curves at the same rate stay apart
         off = (j - (len(groups) - 1) / 2) * 0.012
         x = per.index * (1 + off) if is_scale(axis) else per.index + off * (hi - lo or 1.0)
-        style = {"marker": _MARKERS[j % 8], "ls": _STYLES[j % 4], "ms": 5, "mfc": "none", "lw": 1.2}
-        total = f"{int(per['sum'].sum())}/{len(g)} failed"
-        if per["count"].max() == 1:  # one rollout per point: pass or fail, no interval
-            (line,) = ax.plot(
-                x, rate, alpha=0.9, label=f"{key} ({total}; 1 rollout per point)", **style
-            )
+        style = {"marker": _MARKERS[j % 8], "ls": "none", "ms": 6, "mfc": "none", "mew": 1.2}
+        if single:
+            (mark,) = ax.plot(x, rate, label=label, **style)
             fails = rate > 0
-            ax.plot(x[fails], rate[fails], "x", color=line.get_color(), ms=9, mew=2)
-            handles.append(line)
+            ax.plot(x[fails], rate[fails], "x", color=mark.get_color(), ms=9, mew=2)
+            handles.append(mark)
         else:
             ci = np.array(
                 [wilson_interval(k, n) for k, n in zip(per["sum"], per["count"], strict=True)]
@@ -101,30 +163,26 @@ def _failure_vs_axis(df, axis, out, written):
                 x,
                 rate,
                 yerr=np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate]),
-                elinewidth=0.7,
-                capsize=2,
-                alpha=0.9,
-                label=f"{key} ({total}, >= {int(per['count'].min())} per point, "
-                "95 % Wilson interval)",
+                elinewidth=0.8,
+                capsize=2.5,
+                label=label,
                 **style,
             )
             handles.append(bars)
     if is_scale(axis):
         scale_axis(ax, lo, hi)
     ax.set_xlabel(_axis_label(df, axis) + (" (binned)" if binned else ""))
-    ax.set_ylabel("failure rate")
+    intervals = any(not single for _, single in per_group)
+    ax.set_ylabel("failure rate" + ("\n(bars: 95 % Wilson interval)" if intervals else ""))
     ax.set_ylim(-0.04, 1.04)
+    where = "bin" if binned else "tested value"
     ax.set_title(
-        f"Failure rate against {axis}, {len(df)} rollouts (x: one rollout per point failed)",
+        f"Failure rate against {axis}, {len(df)} rollouts\n"
+        f"measured at each {where} only (markers, no line between); "
+        "x: the one rollout at a point failed",
         fontsize=10,
     )
-    ax.legend(
-        handles=handles,
-        fontsize=7,
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-        borderaxespad=0,
-    )
+    _legend_below(ax, handles, labels)
     ax.grid(alpha=0.3)
     _save(fig, out, f"failure_rate_vs_{axis}", written)
 
@@ -168,9 +226,16 @@ def _heatmaps(df, ax_x, ax_y, out, written, pooled=()):
             g.rms_theta[ok].groupby([cells.y[ok], cells.x[ok]]).median().reindex(full).unstack("x")
         )
         fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.6))
-        for a, data, title, cmap, limits in (
-            (axes[0], fail, "failure rate", "Reds", (0.0, 1.0)),
-            (axes[1], rms, "median angle RMS (rad), rollouts that did not fail", "viridis", None),
+        for a, data, title, cmap, limits, bar in (
+            (axes[0], fail, "failure rate", "Reds", (0.0, 1.0), "failure rate"),
+            (
+                axes[1],
+                rms,
+                "median angle RMS (rad), rollouts that did not fail",
+                "viridis",
+                None,
+                "median angle RMS (rad)",
+            ),
         ):
             cm = plt.get_cmap(cmap).with_extremes(bad="none")  # empty: hatched background
             a.set_facecolor("0.85")
@@ -198,7 +263,7 @@ def _heatmaps(df, ax_x, ax_y, out, written, pooled=()):
             a.set_xlabel(_axis_label(df, ax_x) + (" (binned)" if binned_x else ""))
             a.set_ylabel(_axis_label(df, ax_y) + (" (binned)" if binned_y else ""))
             a.set_title(title, fontsize=9)
-            fig.colorbar(im, ax=a)
+            fig.colorbar(im, ax=a, label=bar)
         over = f"; each cell pools every {', '.join(pooled)}" if pooled else ""
         fig.suptitle(
             f"{key}: {len(g)} rollouts, {int(g.failed.sum())} failed{over}. Grey hatched: "
@@ -236,7 +301,9 @@ def _ecdf(df, out, written):
     positive = values[values > 0]
     # a log axis where the values span a decade or more; plain numbers on a narrow range
     if positive.size and positive.max() >= 10 * positive.min():
-        ax.set_xscale("log")
+        log_axis(ax, float(positive.min()), float(positive.max()))
+    else:
+        plain_axis(ax, "x")
     ax.margins(x=0.05)
     ax.set_xlabel("angle RMS (rad)")
     ax.set_ylabel("fraction of all rollouts")
@@ -245,7 +312,7 @@ def _ecdf(df, out, written):
         "ECDF of angle RMS over the rollouts that did not fail (top < 1: the rest failed)",
         fontsize=10,
     )
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    _legend_below(ax)
     ax.grid(alpha=0.3)
     _save(fig, out, "ecdf_rms_theta", written)
 
@@ -268,11 +335,11 @@ def _survival(df, T, out, written):
     ax.set_ylabel("fraction not yet settled")
     ax.set_ylim(-0.02, 1.02)
     ax.set_title(
-        "Settling of the angle (settled: |theta| stays inside 0.005 rad from then on)\n"
+        "Settling of the angle (settled: |\u03b8| stays inside 0.005 rad from then on)\n"
         f"rollouts that did not fail; unsettled at T = {T:g} s are censored (Kaplan-Meier)",
         fontsize=9,
     )
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    _legend_below(ax)
     ax.grid(alpha=0.3)
     _save(fig, out, "settling_survival_theta", written)
 
@@ -310,7 +377,9 @@ def _seed_spread(df, axis, out, written, others=()):
         )
     if is_scale(axis):
         scale_axis(ax, float(elm[axis].min()), float(elm[axis].max()))
-    ax.yaxis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:.4g}"))
+    # round steps (1, 2, 5 x 10^n) and as many digits as they need: 0.0102, 0.0104 ...
+    ax.yaxis.set_major_locator(mticker.MaxNLocator(nbins=6, steps=[1, 2, 5, 10]))
+    ax.yaxis.set_major_formatter(PlainFormatter())
     ax.yaxis.set_minor_formatter(mticker.NullFormatter())
     ax.set_xlabel(_axis_label(df, axis))
     ax.set_ylabel("angle RMS (rad), rollouts that did not fail")
@@ -319,7 +388,7 @@ def _seed_spread(df, axis, out, written, others=()):
         + (f"\nand over every {', '.join(others)} (pooled: not seeds alone)" if others else ""),
         fontsize=9,
     )
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    _legend_below(ax)
     ax.grid(alpha=0.3)
     _save(fig, out, f"elm_seed_spread_{axis}", written)
 
