@@ -280,3 +280,21 @@ def test_the_explorer_session_bounds_its_seeds(kwargs, fragment):
     with pytest.raises(BadInput) as info:
         Session("elm-hnftsm", T=0.05, **kwargs)
     assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "onset, duration", [(0.1, 0.2), (0.7, 0.1), (5.0, 1.0), (0.3, 0.3), (1.1, 2.2)]
+)
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_a_shock_covers_exactly_the_samples_its_decimal_edges_say(onset, duration, dtype):
+    # SPEC §7: onset <= t < onset + duration at t = k dt. Counted in whole samples (exact
+    # integers) to compare with: round(onset / dt) ... round((onset + duration) / dt) - 1.
+    import jax.numpy as jnp
+
+    from ipcjax.model.scenarios import shock_force
+
+    dt = jnp.asarray(1e-3, dtype)
+    k = jnp.arange(int(round((onset + duration) * 1000)) + 50)
+    on = shock_force(jnp.asarray(1.0, dtype), onset, duration, k.astype(dtype) * dt, dt)
+    inside = [int(i) for i in jnp.flatnonzero(on)]
+    assert inside == list(range(round(onset * 1000), round((onset + duration) * 1000)))

@@ -137,18 +137,24 @@ def shock_force(amplitude, onset, duration, t, edge_width):
     derivatives with respect to the amplitude and to every gain and plant parameter, are
     those of the rectangle itself; ``t`` and ``edge_width`` get no derivative.
     """
-    return jnp.where(_in_shock(onset, duration, t), amplitude, 0.0)
+    return jnp.where(_in_shock(onset, duration, t, edge_width), amplitude, 0.0)
 
 
-def _in_shock(onset, duration, t):
-    return (t >= onset) & (t < onset + duration)
+def _in_shock(onset, duration, t, edge_width):
+    # The sample times t = k dt and the end onset + duration are rounded; a sample that is
+    # on an edge in decimal arithmetic must fall on the side SPEC §7 says (0.1 + 0.2 >
+    # 0.3 in float64 would hold the shock one sample longer). A margin of 1e-6 samples
+    # (edge_width is the sample time) is far above float64's rounding of t and far below
+    # the spacing of the samples, so it moves no other sample.
+    margin = 1e-6 * edge_width
+    return (t + margin >= onset) & (t + margin < onset + duration)
 
 
 @shock_force.defjvp
 def _shock_force_jvp(primals, tangents):
     amplitude, onset, duration, t, w = primals
     d_amplitude, d_onset, d_duration, _, _ = tangents
-    on = _in_shock(onset, duration, t)
+    on = _in_shock(onset, duration, t, w)
     out = jnp.where(on, amplitude, 0.0)
     rise = _logistic_density((t - onset) / w) / w  # d/d onset of the rising edge, negated
     fall = _logistic_density((t - onset - duration) / w) / w
