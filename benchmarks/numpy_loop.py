@@ -17,6 +17,9 @@ Written from the model (docs/model.md), not from the JAX code:
 
 from __future__ import annotations
 
+from fractions import Fraction
+from math import ceil
+
 import numpy as np
 
 PLANT = dict(m=0.14, M=1.0, L=0.125, g=9.8)  # Table 1
@@ -164,6 +167,7 @@ def rollout(
     failure_time = np.full(B, np.nan)
     prev_u = np.zeros(B)
     amp, onset, dur = shock
+    first, end = _shock_samples(onset, dur, dt)
 
     def fold(t, live):
         w = live.astype(float)
@@ -183,7 +187,7 @@ def rollout(
         else:
             u, S, d_hat, H, g_sum = control(controller, x, beta, gamma, alpha, gains)
         u = np.where(alive, u, 0.0)
-        d = np.where((t >= onset) & (t < onset + dur), amp, 0.0)
+        d = np.where((k >= first) & (k < end), amp, 0.0)
         d = d + periodic[0] * np.sin(periodic[1] * t)
         w = alive.astype(float)
         n_u += w
@@ -231,3 +235,19 @@ def rollout(
         "failed": ~alive,
         "failure_time": failure_time,
     }
+
+
+def _shock_samples(onset, duration, dt):
+    """Sample numbers ``first ... end - 1`` that the shock holds: ``onset <= k dt < onset +
+    duration`` (SPEC §7) in exact decimal arithmetic, the numbers as written (``0.8 + 0.4``
+    is 1.2, not float64's 1.2000000000000002)."""
+
+    def decimal(v):
+        return Fraction(repr(float(v)))
+
+    def bounds(onset, duration):
+        step = decimal(dt)
+        return ceil(decimal(onset) / step), ceil((decimal(onset) + decimal(duration)) / step)
+
+    pairs = np.frompyfunc(bounds, 2, 2)(onset, duration)
+    return np.asarray(pairs[0], dtype=np.int64), np.asarray(pairs[1], dtype=np.int64)
