@@ -166,6 +166,13 @@ class Uncertain:
             object.__setattr__(self, key, float(getattr(self, key)))
         if not self.sigma > 0:
             raise BadInput(f"{where}: sigma = {self.sigma:g}: must be > 0")
+        if d == "lognormal":
+            lo, hi = self.central(0.999)
+            if not (0 < lo and hi < math.inf):
+                raise BadInput(
+                    f"{where}: dist = 'lognormal' with mu = {self.mu:g}, sigma = "
+                    f"{self.sigma:g}: exp(mu +- 3.3 sigma) leaves the floating-point range"
+                )
         if d == "truncnormal":
             self._check_range(decl)
             return
@@ -216,6 +223,17 @@ class Uncertain:
             return self.from_unit((np.arange(self.num) + 0.5) / self.num)
         spacing = np.geomspace if self.log else np.linspace
         return spacing(self.low, self.high, self.num)
+
+    def central(self, share: float = 0.999) -> tuple[float, float]:
+        """The quantiles ``(1 - share) / 2`` and ``(1 + share) / 2`` of a distribution,
+        between which its central ``share`` lies (``inf`` or ``0`` where a log-normal's
+        leave the floating-point range)."""
+        if self.dist is None:
+            raise BadInput(f"{self._where}: a range or a set of values has no quantiles")
+        z = special.ndtri(0.5 + share / 2)
+        with np.errstate(over="ignore", under="ignore"):
+            lo, hi = (float(v) for v in self.from_normal(np.array([-z, z])))
+        return lo, hi
 
     def from_unit(self, u) -> np.ndarray:
         """Values for points ``u`` of ``[0, 1)``: an index into the values, the range
@@ -282,7 +300,7 @@ class Uncertain:
     def _frozen(self):
         if self.dist == "normal":
             return stats.norm(self.mu, self.sigma)
-        if self.dist == "lognormal":
+        if self.dist == "lognormal":  # mu was checked to keep exp(mu) a float
             return stats.lognorm(s=self.sigma, scale=math.exp(self.mu))
         a, b = (self.low - self.mu) / self.sigma, (self.high - self.mu) / self.sigma
         return stats.truncnorm(a, b, loc=self.mu, scale=self.sigma)

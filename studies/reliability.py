@@ -38,7 +38,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from ipcjax import reliability as rel
-from ipcjax.cli._common import Parser, first_paragraph, positive_int
+from ipcjax.cli._common import Parser, count, first_paragraph
 from ipcjax.control import CONTROLLERS
 from ipcjax.figures import save_figure
 from ipcjax.figures.reliability import convergence_figure, design_point_figure
@@ -159,9 +159,9 @@ def _write_tables(out: Path, rows, records, seconds, first, complete: bool) -> N
 
 def main(argv=None) -> int:
     ap = Parser(prog="python studies/reliability.py", description=first_paragraph(__doc__))
-    ap.add_argument("--n-mc", type=positive_int, default=10_000, help="crude MC rollouts")
-    ap.add_argument("--n-is", type=positive_int, default=1000, help="importance samples")
-    ap.add_argument("--n-subset", type=positive_int, default=2000, help="subset: per level")
+    ap.add_argument("--n-mc", type=count("samples"), default=10_000, help="crude MC rollouts")
+    ap.add_argument("--n-is", type=count("samples"), default=1000, help="importance samples")
+    ap.add_argument("--n-subset", type=count("samples"), default=2000, help="subset: per level")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated")
     ap.add_argument("--out", default="results/reliability", help="output folder")
     args = ap.parse_args(argv)

@@ -194,7 +194,7 @@ def test_the_subset_sampler_flag_reaches_the_method():
         seed=3,
         p0=0.1,
         max_levels=4,
-        r_max=8.0,
+        r_max=None,  # a FORM option, not given
         sampler="mma",
         elm_seeds=None,
     )

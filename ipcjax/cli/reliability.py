@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import json
 
-from ipcjax.cli._common import number, positive_int, seed
+from ipcjax.cli._common import add_implausible_option, count, number, seed
 
 __all__ = ["add_parser"]
 
 # the sample size when --n is not given: crude MC, importance sampling, subset (per level)
 _DEFAULT_N = {"mc": 10_000, "is": 1000, "subset": 2000}
+# each method option of the command line: its flag, the methods that take it, its default
+_METHOD_OPTIONS = {
+    "n": ("--n", ("mc", "is", "subset"), None),
+    "seed": ("--seed", ("mc", "is", "subset"), 0),
+    "p0": ("--p0", ("subset",), 0.1),
+    "max_levels": ("--max-levels", ("subset",), 10),
+    "sampler": ("--sampler", ("subset",), "mma"),
+    "r_max": ("--r-max", ("form", "sorm", "is"), 8.0),
+}
 
 
 def add_parser(sub) -> None:
@@ -18,7 +27,8 @@ def add_parser(sub) -> None:
         help="failure probability under a model of uncertainty (MC, FORM, SORM, IS, subset)",
         description="The probability that the controller of CONFIG.toml fails when its "
         "random inputs ([inputs.NAME] tables, each with a distribution) vary, with a 95 %% "
-        "interval and the rollouts it cost (docs/reliability.md).",
+        "interval and the rollouts it cost (docs/reliability.md). An option the chosen "
+        "method does not use is refused.",
     )
     p.add_argument("config", metavar="CONFIG.toml", help="the model: controller, inputs, limit")
     p.add_argument(
@@ -30,48 +40,54 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--n",
-        type=positive_int,
+        type=count("samples"),
         default=None,
         help="samples: mc 10000, is 1000, subset 2000 per level (FORM/SORM take none)",
     )
-    p.add_argument("--seed", type=seed, default=0, help="seed of the random draws")
+    p.add_argument("--seed", type=seed, default=None, help="mc, is, subset: seed of the draws (0)")
     p.add_argument(
         "--elm-seeds",
-        type=positive_int,
+        type=count("elm_seeds"),
         default=None,
         help="average over this many ELM seeds from the model's seed (the random features "
         "as part of the uncertainty; the interval from the seeds' spread)",
     )
-    p.add_argument("--p0", type=number, default=0.1, help="subset: conditional probability")
-    p.add_argument("--max-levels", type=positive_int, default=10, help="subset: levels at most")
+    p.add_argument("--p0", type=number, default=None, help="subset: conditional probability (0.1)")
+    p.add_argument("--max-levels", type=count("levels"), default=None, help="subset: levels (10)")
     p.add_argument(
         "--sampler",
         choices=("mma", "acs"),
-        default="mma",
-        help="subset: the chains' sampler, modified Metropolis or adaptive conditional sampling",
+        default=None,
+        help="subset: the chains' sampler, modified Metropolis (mma, the default) or adaptive "
+        "conditional sampling (acs)",
     )
-    p.add_argument("--r-max", type=number, default=8.0, help="FORM: how far a ray looks, |u|")
+    p.add_argument(
+        "--r-max", type=number, default=None, help="form, sorm, is: how far a ray looks, |u| (8)"
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_implausible_option(p)
     p.set_defaults(func=run)
 
 
 def _options(args) -> dict:
+    """The method's options: those given, refused where the method does not take them,
+    and the method's defaults for the rest."""
     from ipcjax.errors import BadInput
 
     m = args.method
     opts: dict = {}
-    if args.n is not None:
-        if m in ("form", "sorm"):
-            raise BadInput(f"--n {args.n}: {m} draws no samples; leave --n out")
-        opts["n"] = args.n
-    elif m in _DEFAULT_N:
-        opts["n"] = _DEFAULT_N[m]
-    if m not in ("form", "sorm"):
-        opts["seed"] = args.seed
-    if m == "subset":
-        opts.update(p0=args.p0, max_levels=args.max_levels, sampler=args.sampler)
-    if m in ("form", "sorm", "is"):
-        opts["r_max"] = args.r_max
+    for name, (flag, methods, default) in _METHOD_OPTIONS.items():
+        given = getattr(args, name)
+        if given is not None and m not in methods:
+            raise BadInput(
+                f"{flag} {given}: method {m} does not use it ({flag} is for "
+                f"{', '.join(methods)}); leave it out"
+            )
+        if m in methods:
+            value = given if given is not None else default
+            if name == "n" and value is None:
+                value = _DEFAULT_N[m]
+            opts[name] = value
     return opts
 
 

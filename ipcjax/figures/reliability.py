@@ -38,14 +38,23 @@ def _finish(fig, axes, n: int, ylabel: str, title: str, fontsize: float):
     return fig
 
 
-def _log_ticks(axis, limits) -> None:
+def _count(v, _pos=None) -> str:
+    """A count in at most four characters: 500, 2k, 20k, 1.5M (``"10000"`` beside
+    ``"20000"`` on a log axis ran together)."""
+    for scale, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(v) >= scale:
+            return f"{v / scale:g}{suffix}"
+    return f"{v:g}"
+
+
+def _log_ticks(axis, limits, counts: bool = False) -> None:
     """Labelled ticks on a log axis: 1, 2, 5 per decade over a narrow range (which may hold
-    no power of ten), the decades over a wide one."""
+    no power of ten), the decades over a wide one; ``counts``: labels as 2k, 20k."""
     decades = np.log10(limits[1] / limits[0])
     subs = (1.0, 2.0, 5.0) if decades < 2.5 else (1.0,)
     every = max(1, int(np.ceil(decades / 6)))  # at most about six labels
     axis.set_major_locator(LogLocator(base=10.0**every, subs=subs))
-    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_major_formatter(FuncFormatter(_count if counts else (lambda v, _pos: f"{v:g}")))
     axis.set_minor_formatter(NullFormatter())
 
 
@@ -131,7 +140,7 @@ def convergence_figure(results: dict, exact: dict | None = None):
             ax.axhline(exact[controller], color="k", ls="--", lw=1, label="closed form")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        _log_ticks(ax.xaxis, ax.get_xlim())
+        _log_ticks(ax.xaxis, ax.get_xlim(), counts=True)
         _log_ticks(ax.yaxis, ax.get_ylim())
         ax.set_xlabel("rollouts used")
         ax.set_title(controller.upper(), fontsize=10)

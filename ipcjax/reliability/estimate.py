@@ -13,7 +13,9 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["Estimate", "DesignPoint", "clopper_pearson", "over_seeds", "LEVEL"]
+from ipcjax.sim.params import check_seed  # re-exported: every method checks its seed
+
+__all__ = ["Estimate", "DesignPoint", "clopper_pearson", "check_seed", "over_seeds", "LEVEL"]
 
 LEVEL = 0.95  # every interval is a 95 % one
 
@@ -147,6 +149,13 @@ def over_seeds(estimates, seeds) -> Estimate:
     the seeds' differences only). With few seeds and one seed much worse than the others
     the interval is rough: the spread of a handful of skewed values is itself uncertain.
 
+    Where the estimates do not spread at all (no failure at any seed, every rollout
+    failing, or the same count at each) their spread says nothing, and a zero-width
+    interval would claim certainty: crude Monte Carlo then pools its rollouts, the exact
+    binomial interval of all failures in all rollouts (for zero failures exact for the
+    seeds' mean too: ``prod (1 - p_k)^n <= (1 - mean p)^(K n)``); any other method gives
+    the union of the seeds' own intervals (``nan`` where one of them has no end).
+
     Args:
         estimates: one :class:`Estimate` per seed, all of one method.
         seeds: the ELM seeds, in the same order.
@@ -165,6 +174,22 @@ def over_seeds(estimates, seeds) -> Estimate:
         (int(spent[j - 1]), *_t_interval(ps[:j])) for j in range(2, len(ps) + 1)
     ]
     p, low, high = history[-1][1:]
+    interval = "Student t over the seeds' estimates"
+    if np.all(ps == ps[0]):  # no spread to take an interval from
+        if estimates[0].method == "mc":
+            k = sum(
+                int(e.details.get("failures", round(e.p_failure * e.rollouts))) for e in estimates
+            )
+            n = sum(e.rollouts for e in estimates)
+            low, high = clopper_pearson(k, n)
+            interval = f"exact binomial of {k} failures in the seeds' {n} rollouts (no spread)"
+        else:
+            lows = [e.ci[0] for e in estimates]
+            highs = [e.ci[1] for e in estimates]
+            low = float("nan") if np.isnan(lows).any() else min(lows)
+            high = float("nan") if np.isnan(highs).any() else max(highs)
+            interval = "the union of the seeds' own intervals (no spread)"
+        history[-1] = (history[-1][0], p, low, high)
     # a reliability index only where the method gives one (FORM, SORM)
     beta = float(-stats.norm.ppf(p)) if estimates[0].beta is not None and 0 < p < 1 else None
     notes = sorted({e.note for e in estimates if e.note})
@@ -172,13 +197,13 @@ def over_seeds(estimates, seeds) -> Estimate:
         method=estimates[0].method,
         p_failure=p,
         ci=(low, high),
-        cov=float(ps.std(ddof=1) / math.sqrt(len(ps)) / p) if p > 0 else None,
+        cov=float(ps.std(ddof=1) / math.sqrt(len(ps)) / p) if p > 0 and ps.std() > 0 else None,
         beta=beta,
         design_points=estimates[0].design_points,
         history=tuple(history),
         cost=cost,
         note="; ".join(
-            [f"mean over ELM seeds {seeds[0]}..{seeds[-1]}: interval from their spread"]
+            [f"mean over ELM seeds {seeds[0]}..{seeds[-1]}: interval from {_short(interval)}"]
             + [f"design points of seed {seeds[0]}"] * bool(estimates[0].design_points)
             + notes
         ),
@@ -188,9 +213,13 @@ def over_seeds(estimates, seeds) -> Estimate:
                 {"seed": s, "p_failure": e.p_failure, "ci": list(e.ci), "rollouts": e.rollouts}
                 for s, e in zip(seeds, estimates, strict=True)
             ],
-            "interval": "Student t over the seeds' estimates",
+            "interval": interval,
         },
     )
+
+
+def _short(interval: str) -> str:
+    return "their spread" if interval.startswith("Student") else interval
 
 
 def _t_interval(ps: np.ndarray) -> tuple[float, float, float]:

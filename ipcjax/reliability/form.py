@@ -35,8 +35,9 @@ import dataclasses
 import numpy as np
 from scipy import stats
 
+from ipcjax.counts import COUNTS
 from ipcjax.errors import BadInput
-from ipcjax.reliability.estimate import DesignPoint, Estimate
+from ipcjax.reliability.estimate import DesignPoint, Estimate, check_seed
 from ipcjax.reliability.limit import LimitState
 
 __all__ = ["design_points", "form", "sorm", "curvatures", "DEFAULTS"]
@@ -50,13 +51,21 @@ _DISTINCT = 0.2
 _AROUND = 0.05  # rad: how far the saddle check looks around a stationary direction
 
 
+R_MAX = 37.0  # |u| beyond which Phi(-|u|) < 6e-300: no failure probability left to find
+
+
 def _check(r_max, tol, grid, max_iter, angle_tol):
     for name, v in (("r_max", r_max), ("tol", tol), ("angle_tol", angle_tol)):
-        if not (isinstance(v, int | float) and v > 0 and np.isfinite(v)):
+        if isinstance(v, bool) or not (isinstance(v, int | float) and v > 0 and np.isfinite(v)):
             raise BadInput(f"{name} = {v!r}: must be a finite number > 0")
-    for name, v, least in (("grid", grid, 2), ("max_iter", max_iter, 1)):
-        if not (isinstance(v, int) and v >= least):
-            raise BadInput(f"{name} = {v!r}: must be an integer >= {least}")
+    if r_max > R_MAX:
+        raise BadInput(
+            f"r_max = {r_max:g}: must be at most {R_MAX:g} (Phi(-{R_MAX:g}) = "
+            f"{stats.norm.sf(R_MAX):.0e}: a ray beyond finds no probability a float can hold)"
+        )
+    for name, v, least, most in (("grid", grid, 2, 1024), ("max_iter", max_iter, 1, 1000)):
+        if isinstance(v, bool) or not (isinstance(v, int) and least <= v <= most):
+            raise BadInput(f"{name} = {v!r}: must be an integer in {least} ... {most}")
 
 
 def _ray_search(ls: LimitState, dirs, origin_failed, r_max, tol, grid):
@@ -162,8 +171,15 @@ def design_points(
         far).
     """
     _check(r_max, tol, grid, max_iter, angle_tol)
+    seed = check_seed(seed)
+    if starts is not None:  # each start is a ray, bisected as a boundary's rays are
+        most = COUNTS["rays"].maximum
+        if isinstance(starts, bool) or not isinstance(starts, int) or not 1 <= starts <= most:
+            raise BadInput(f"starts = {starts!r}: must be an integer in 1 ... {most:,} (rays)")
     if not ls.has_gradient:
-        raise BadInput("FORM needs a gradient of the limit state: use --method mc or subset")
+        model = getattr(ls, "model", None)
+        what = f" (limit {model.limit.text!r}: a metric that is not smooth)" if model else ""
+        raise BadInput(f"FORM needs a gradient of the limit state{what}: use --method mc or subset")
     start = ls.cost
     d = ls.dim
     _, f0 = ls.values(np.zeros((1, d)))
@@ -232,18 +248,24 @@ def design_points(
     return points, origin_failed, history, len(alpha)
 
 
-def _no_point(method, ls, start, r_max, history, n_dirs):
+def _no_point(method, ls, start, r_max, history, n_dirs, origin_failed=False):
+    """No ray changed the flag: no failure seen (p = 0), or, where the origin fails, no
+    safe point seen (p = 1); neither is a bound."""
+    p, ci = (1.0, (float("nan"), 1.0)) if origin_failed else (0.0, (0.0, float("nan")))
+    what = "safe point (the origin fails)" if origin_failed else "failure"
+    region = "safe" if origin_failed else "failure"
     return Estimate(
         method=method,
-        p_failure=0.0,
-        ci=(0.0, float("nan")),
-        history=tuple((r, 0.0, 0.0, float("nan")) for r, _ in history),
+        p_failure=p,
+        ci=ci,
+        history=tuple((r, p, *ci) for r, _ in history),
         cost=ls.spent(start),
         note=(
-            f"no failure on any of the {n_dirs} rays searched up to |u| = {r_max:g} "
-            f"(Phi(-{r_max:g}) = {stats.norm.sf(r_max):.1e}); this is not a bound: a failure "
+            f"no {what} on any of the {n_dirs} rays searched up to |u| = {r_max:g} "
+            f"(Phi(-{r_max:g}) = {stats.norm.sf(r_max):.1e}); this is not a bound: a {region} "
             "region between the rays is not excluded (use subset)"
         ),
+        details={"origin_failed": origin_failed},
     )
 
 
@@ -263,7 +285,7 @@ def form(ls: LimitState, **options) -> Estimate:
     points, origin_failed, history, n_starts = design_points(ls, **options)
     r_max = options.get("r_max", DEFAULTS["r_max"])
     if not points:
-        return _no_point("form", ls, start, r_max, history, n_starts)
+        return _no_point("form", ls, start, r_max, history, n_starts, origin_failed)
     p0 = points[0]
 
     def region(beta):  # the failure (or, the origin failing, the safe) region's share
@@ -374,6 +396,8 @@ def sorm(ls: LimitState, curvature: str = "auto", form_estimate=None, **options)
 
     ``form_estimate``: a FORM result of the same limit state to start from (its cost is
     counted in this one's); otherwise FORM runs first, with ``options``."""
+    if curvature not in ("auto", "hessian", "fit"):
+        raise BadInput(f"curvature = {curvature!r}: must be auto, hessian or fit")
     start = ls.counting_from(form_estimate)
     f = form_estimate or form(ls, **options)
     if not f.design_points or f.details["origin_failed"]:

@@ -6,6 +6,17 @@ failure is weighted by ``phi(u) / h(u)``. The estimate ``mean(1[fail] phi / h)``
 whatever the centres (a poor centre costs variance, not bias); its 95 % interval is
 ``p +- 1.96 s / sqrt(n)`` from the sample standard deviation ``s`` of the weighted
 indicators (cut at 0).
+
+Where the origin itself fails (every input at its median), FORM's design points are the
+nearest *safe* points (``beta < 0``) and the failure set is most of the space: the same
+estimator around them gives the probability ``q`` of the *safe* set, and ``p = 1 - q``
+with the interval ``[1 - q_high, 1 - q_low]``. (Weighting the failures around a safe point
+instead is unbiased too, but its weight sits in the rare draws near the origin: 100
+samples gave 1.9e-8 for a probability of 1.)
+
+Without a single hit (no failure, or no safe point where the origin fails) the samples
+bound nothing -- a region the density missed may carry any weight -- so the interval's far
+end is ``nan`` (printed n/a) and the note says so.
 """
 
 from __future__ import annotations
@@ -13,8 +24,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import special, stats
 
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
-from ipcjax.reliability.estimate import Estimate
+from ipcjax.reliability.estimate import DesignPoint, Estimate, check_seed
 from ipcjax.reliability.form import form
 from ipcjax.reliability.limit import LimitState
 from ipcjax.reliability.mc import checkpoints
@@ -24,11 +36,18 @@ __all__ = ["importance_sampling"]
 _Z = stats.norm.ppf(0.975)
 
 
-def _interval(values: np.ndarray) -> tuple[float, float, float]:
+def _interval(values: np.ndarray, complement: bool = False) -> tuple[float, float, float]:
+    """``(p, low, high)`` from the weighted indicators ``values`` of the failures (or, with
+    ``complement``, of the safe points, and then of ``1 - q``); no hit: the far end nan."""
     n = len(values)
-    p = float(np.mean(values))
+    q = float(np.mean(values))
     se = float(np.std(values, ddof=1) / np.sqrt(n)) if n > 1 else np.inf
-    return p, max(0.0, p - _Z * se), min(1.0, p + _Z * se)
+    low, high = max(0.0, q - _Z * se), min(1.0, q + _Z * se)
+    if not np.any(values):  # zero spread from zero hits is no evidence of a small q
+        high = float("nan")
+    if complement:
+        return 1.0 - q, 1.0 - high, 1.0 - low
+    return q, low, high
 
 
 def importance_sampling(
@@ -44,8 +63,11 @@ def importance_sampling(
     of ``form_estimate`` (a FORM result of the same limit state, its cost counted in this
     one's), or around those FORM finds first with ``form_options`` (counted too). Given
     ``design_points`` alone, the cost is the sampling's."""
-    if not (isinstance(n, int) and n >= 2):
+    n = check_count("samples", n, "n")
+    if n < 2:
         raise BadInput(f"n = {n!r}: must be an integer >= 2 (rollouts)")
+    chunk = check_count("chunk_size", chunk, "chunk")
+    seed = check_seed(seed)
     start = ls.counting_from(form_estimate)
     f = form_estimate
     if design_points is None:
@@ -55,13 +77,24 @@ def importance_sampling(
         note = "FORM found no design point to centre on; " + (f.note if f else "")
         return Estimate(
             method="is",
-            p_failure=0.0,
-            ci=(0.0, float("nan")),
+            p_failure=f.p_failure if f is not None else 0.0,
+            ci=f.ci if f is not None else (0.0, float("nan")),
             cost=ls.spent(start),
             note=note.strip("; "),
         )
+    if not all(isinstance(p, DesignPoint) for p in design_points):
+        raise BadInput("design_points: must be DesignPoint values (a FORM estimate's)")
+    design_points = tuple(design_points)
+    betas = np.asarray([p.beta for p in design_points])
+    complement = bool(np.all(betas < 0))  # the origin fails: the centres are safe points
+    if not complement and np.any(betas < 0):
+        raise BadInput(
+            "design points: all nearest failure points (beta >= 0) or all nearest safe points "
+            "(beta < 0, the origin failing), not both"
+        )
     centres = np.asarray([p.u for p in design_points])
-    log_w = stats.norm.logsf([p.beta for p in design_points])
+    # each centre's share: its region's FORM probability, Phi(-|beta|)
+    log_w = stats.norm.logsf(np.abs(betas))
     log_w -= special.logsumexp(log_w)
     rng = np.random.default_rng(seed)
     comp = rng.choice(len(centres), size=n, p=np.exp(log_w))
@@ -72,13 +105,25 @@ def importance_sampling(
     )
     sampling_start = ls.cost["rollouts"]
     failed = np.concatenate([ls.values(u[s : s + chunk])[1] for s in range(0, n, chunk)])
-    weighted = np.where(failed, np.exp(log_ratio), 0.0)
+    hit = ~failed if complement else failed
+    weighted = np.where(hit, np.exp(log_ratio), 0.0)
     before = ls.spent(start)["rollouts"] - n  # FORM's, when it ran first
-    history = [(before + m, *_interval(weighted[:m])) for m in checkpoints(n) if m >= 2]
-    p, low, high = _interval(weighted)
-    failures = int(np.count_nonzero(weighted))
-    cov = float((high - p) / _Z / p) if p > 0 else None
-    note = "" if failures else f"no failure among the {n} samples around the design points"
+    history = [(before + m, *_interval(weighted[:m], complement)) for m in checkpoints(n) if m >= 2]
+    p, low, high = _interval(weighted, complement)
+    failures = int(np.count_nonzero(failed))
+    hits = int(np.count_nonzero(hit))
+    half = (high - p) if not complement else (p - low)
+    cov = float(half / _Z / p) if p > 0 and hits and np.isfinite(half) else None
+    if complement:
+        note = "the origin fails: p = 1 - q, q the safe set's probability around the safe points"
+        if not hits:
+            note += f"; no safe point among the {n} samples: q is not bounded"
+    else:
+        note = (
+            ""
+            if hits
+            else (f"no failure among the {n} samples around the design points: p is not bounded")
+        )
     return Estimate(
         method="is",
         p_failure=p,
@@ -95,5 +140,7 @@ def importance_sampling(
             "sampling_rollouts": ls.cost["rollouts"] - sampling_start,
             "p_form": f.p_failure if f is not None else None,
             "centres": len(centres),
+            "complement": complement,
+            "hits": hits,
         },
     )

@@ -162,8 +162,10 @@ class PendulumLimitState(LimitState):
         self.model, self.lanes, self.batch = model, lanes, batch
         self.names = model.names
         self.spec = model.structure
-        # g reads the soft maximum of |theta|, a surrogate metric (module docstring)
-        self.design = dataclasses.replace(model.design, surrogates=True)
+        # g reads the soft maximum of |theta|, a surrogate metric (module docstring); the
+        # tails of a distribution reach beyond a name's plausible range (the model checked
+        # its central 99.9 %): improbable values, not typos
+        self.design = dataclasses.replace(model.design, surrogates=True, allow_implausible=True)
         self.base = base_params(self.design, self.spec)
         self.theta_fail = float(self.base.limits.theta_fail)
         self.x_fail = float(self.base.limits.x_fail)
@@ -184,11 +186,21 @@ class PendulumLimitState(LimitState):
     def values(self, u):
         u = self._points(u)
         self.rollouts += len(u)
-        out = evaluate_points(self.design, self.spec, self.physical(u), lanes=self._lanes(len(u)))
+        x = self.physical(u)
+        out = evaluate_points(self.design, self.spec, x, lanes=self._lanes(len(u)))
         m = {k: out[k].to_numpy() for k in self.model.limit.metrics}
         m["failed"] = m["failed"].astype(bool)
+        # the failure limits may be random inputs themselves: each rollout's own (as the
+        # derivatives' g reads them, and as its flag was set)
+        theta_fail = x["limits.theta_fail"].to_numpy() if "limits.theta_fail" in x else None
+        x_fail = x["limits.x_fail"].to_numpy() if "limits.x_fail" in x else None
         with np.errstate(invalid="ignore"):
-            g = self.model.limit.margin(m, self.theta_fail, self.x_fail, np)
+            g = self.model.limit.margin(
+                m,
+                self.theta_fail if theta_fail is None else theta_fail,
+                self.x_fail if x_fail is None else x_fail,
+                np,
+            )
         return g, (g < 0) | m["failed"]
 
     def _lanes(self, n: int) -> int:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ipcjax.errors import BadInput
-from ipcjax.reliability.estimate import Estimate, clopper_pearson
+from ipcjax.counts import check_count
+from ipcjax.reliability.estimate import Estimate, check_seed, clopper_pearson
 from ipcjax.reliability.limit import LimitState
 
 __all__ = ["monte_carlo", "rollouts_needed", "checkpoints"]
@@ -33,14 +33,16 @@ def monte_carlo(ls: LimitState, n: int = 10_000, seed: int = 0, chunk: int = 819
     running estimate at 100, 200, 500 ... rollouts).
 
     The points are the first ``n`` of one stream (``numpy`` generator ``seed``), so a
-    larger ``n`` extends a smaller run.
+    larger ``n`` extends a smaller run; they are drawn a chunk at a time (the same stream),
+    so memory holds one chunk of points and one flag per rollout.
     """
-    if not (isinstance(n, int) and n >= 1):
-        raise BadInput(f"n = {n!r}: must be an integer >= 1 (rollouts)")
-    rng = np.random.default_rng(seed)
-    u = rng.standard_normal((n, ls.dim))
+    n = check_count("samples", n, "n")
+    chunk = check_count("chunk_size", chunk, "chunk")
+    rng = np.random.default_rng(check_seed(seed))
     start = ls.cost
-    failed = np.concatenate([ls.values(u[s : s + chunk])[1] for s in range(0, n, chunk)])
+    failed = np.concatenate(
+        [ls.values(rng.standard_normal((min(chunk, n - s), ls.dim)))[1] for s in range(0, n, chunk)]
+    )
     failures = int(np.sum(failed))
     counts = np.cumsum(failed)
     history = [

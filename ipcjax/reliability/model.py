@@ -20,6 +20,11 @@ table per random input, each a distribution of :class:`~ipcjax.uncertain.Uncerta
     mu = 0.0
     sigma = 2.0
 
+Each distribution's central 99.9 % (:data:`CENTRAL`) must lie in its name's plausible
+range (``ipcjax params``), unless ``allow_implausible = true`` or ``--allow-implausible``
+says the value is meant; a limit on a metric the controller does not have is refused
+(:class:`Limit` says how a metric that can be ``nan`` is read).
+
 The inputs are independent unless ``[[correlation]]`` tables join them by a Gaussian
 copula (the Nataf model)::
 
@@ -50,6 +55,7 @@ from ipcjax import space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sim import metrics as metrics_lib
+from ipcjax.sim.params import check_seed
 from ipcjax.sweep.design import SweepDesign, design_from_dict, flatten_tables
 from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
@@ -104,6 +110,13 @@ class Limit:
     distances by bisection of the flag, not of ``g``. With a metric threshold, ``g`` is
     ``min(c - metric, ...)`` (``metric > c``) or ``min(metric - c, ...)`` (``metric <
     c``) on the rollouts that did not fail.
+
+    A metric that can be ``nan`` is read by its declaration's rule
+    (:attr:`~ipcjax.sim.metrics.Metric.nan`): a value not reached by ``T`` (an unsettled
+    rollout's settling time) is ``+inf``, above every threshold, so it fails ``> c`` and
+    passes ``< c``; any other ``nan`` makes ``g = -inf``, a failure. A metric the
+    controller does not have (:attr:`~ipcjax.sim.metrics.Metric.requires`) is refused
+    when the model is built.
     """
 
     metric: str | None = None  # None: the failure flag alone
@@ -161,8 +174,10 @@ class Limit:
         position = x_fail - m["max_abs_x"]
         safe = xp.minimum(theta_fail - m["soft_max_abs_theta"], position)
         if self.metric is not None:
-            v = m[self.metric]
-            safe = xp.minimum(safe, self.threshold - v if self.above else v - self.threshold)
+            v = metrics_lib.metric(self.metric).limit_value(m[self.metric], xp)
+            side = self.threshold - v if self.above else v - self.threshold
+            # a nan the declaration gives no value for: a failure, never silently safe
+            safe = xp.minimum(safe, xp.where(xp.isnan(side), -xp.inf, side))
         exact = xp.minimum(theta_fail - m["max_abs_theta"], position)
         # a non-finite state fails with no usable maximum: as far from safe as it gets
         failed = xp.where(exact < 0, exact, -xp.inf)
@@ -209,6 +224,32 @@ class ReliabilityModel:
         spec = self.structure
         for inp in self.inputs:
             space.info(inp.name, spec)  # a name this controller does not have fails here
+            if inp.name == "dt":  # n_steps = T / dt: one per model
+                raise BadInput(
+                    "random input dt: the sample time fixes the number of samples T / dt of "
+                    "every rollout; give dt = ... as a fixed setting"
+                )
+        labels = {n: f"random input {n}" for n in names} | {
+            v: f"[set] {v}" for v in self.design.values
+        }
+        # an input that is also a fixed value (or sets the same number): which one wins
+        # would depend on the order they are applied in
+        space.check_distinct(names + [v for v in self.design.values if v not in names], labels)
+        both = sorted(set(names) & set(self.design.values))
+        if both:
+            raise BadInput(f"{both[0]} is both a random input and a fixed value ([set]): use one")
+        if self.limit.metric is not None:
+            from ipcjax.control.registry import make
+
+            decl = metrics_lib.metric(self.limit.metric)
+            if not decl.exists_for(make(spec)):
+                raise BadInput(
+                    f"limit {self.limit.text!r}: {spec.name} has no {decl.name}, which only a "
+                    f"controller with {decl.requires} has; bound another metric (ipcjax metrics)"
+                )
+        if not self.design.allow_implausible:  # --allow-implausible: check_plausible's
+            for inp in self.inputs:
+                _check_plausible(inp)
 
     @property
     def structure(self):
@@ -256,6 +297,34 @@ class ReliabilityModel:
                 for i in self.inputs
             },
         }
+
+
+CENTRAL = 0.999  # the share of a distribution that must lie in its name's plausible range
+
+
+def _check_plausible(inp: RandomInput) -> None:
+    """Refuse a distribution whose central :data:`CENTRAL` share (between its 0.05 % and
+    99.95 % quantiles) leaves its name's plausible range: a log-normal mass scale with
+    ``mu = 700`` is a typo, not a question. Its tails may go further (a mass scale of
+    200 at ``u = 10`` for ``sigma = 0.5``): improbable, not impossible, and the limit
+    state evaluates them (``allow_implausible`` there)."""
+    decl = space.info(inp.name)
+    lo, hi = inp.central(CENTRAL)
+    try:
+        for v in (lo, hi):
+            decl.check_plausible(v)
+    except BadInput:
+        params = ", ".join(
+            f"{k} = {getattr(inp, k):g}"
+            for k in ("mu", "sigma", "low", "high")
+            if getattr(inp, k) is not None
+        )
+        raise BadInput(
+            f"random input {inp.name}: dist = {inp.dist!r} ({params}) puts its central "
+            f"{100 * CENTRAL:g} % at [{lo:.3g}, {hi:.3g}], outside the plausible range "
+            f"{decl.plausible.text(decl.unit)} of {inp.name} (allow_implausible = true in the "
+            "model file or --allow-implausible accepts it)"
+        ) from None
 
 
 def mixing_matrix(correlation, d: int) -> np.ndarray:
@@ -360,15 +429,13 @@ def model_from_dict(raw: dict, base: Path | None = None, where: str = "model") -
     if not isinstance(controller, str):
         raise BadInput(f'{where}: name the controller (controller = "...")')
     seed = raw.get("seed", 0)
+    seed = check_seed(seed, f"{where}: seed")  # the ELM seed
     design_raw = {
         k: v
         for k, v in raw.items()
         if k not in ("controller", "seed", "limit", "inputs", "correlation")
     }
     design_raw.update(controllers=[controller], seeds=1, first_seed=seed)
-    # the tails of a distribution reach values outside a name's plausible range (a mass
-    # scale of 200 at u = 10 for sigma = 0.5): they are improbable, not impossible
-    design_raw.setdefault("allow_implausible", True)
     design = design_from_dict(design_raw, base)
     inputs_raw = raw.get("inputs", {})
     if not isinstance(inputs_raw, dict):

@@ -50,8 +50,9 @@ import math
 import numpy as np
 from scipy import stats
 
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
-from ipcjax.reliability.estimate import Estimate, clopper_pearson
+from ipcjax.reliability.estimate import Estimate, check_seed, clopper_pearson
 from ipcjax.reliability.limit import LimitState
 
 __all__ = ["subset_simulation", "chain_gamma", "SAMPLERS"]
@@ -114,9 +115,10 @@ def subset_simulation(
         sampler: ``"mma"`` (modified Metropolis) or ``"acs"`` (adaptive conditional
             sampling); see the module docstring.
     """
-    if not (isinstance(n, int) and n >= 10):
+    n = check_count("samples", n, "n")
+    if n < 10:
         raise BadInput(f"n = {n!r}: must be an integer >= 10 (points per level)")
-    if not (isinstance(p0, float | int) and 0 < p0 < 1):
+    if isinstance(p0, bool) or not (isinstance(p0, float | int) and 0 < p0 < 1):
         raise BadInput(f"p0 = {p0!r}: must be in (0, 1)")
     nc, ns = round(p0 * n), round(1 / p0)
     if not (math.isclose(nc, p0 * n) and math.isclose(ns, 1 / p0) and nc * ns == n):
@@ -124,8 +126,8 @@ def subset_simulation(
             f"n = {n}, p0 = {p0:g}: p0 n chains of 1/p0 states must make n (e.g. n = 2000, "
             "p0 = 0.1)"
         )
-    if not (isinstance(max_levels, int) and max_levels >= 1):
-        raise BadInput(f"max_levels = {max_levels!r}: must be an integer >= 1")
+    max_levels = check_count("levels", max_levels, "max_levels")
+    seed = check_seed(seed)
     if not (isinstance(spread, float | int) and spread > 0 and math.isfinite(spread)):
         raise BadInput(f"spread = {spread!r}: must be a finite number > 0")
     if sampler not in SAMPLERS:
@@ -200,9 +202,13 @@ def subset_simulation(
         level += 1
     p = p_level_product * p_last
     note = ""
-    if p_last > 0:
+    if level == 0:  # level 0 is crude Monte Carlo: its exact interval (also for p = 0, 1)
+        low, high = clopper_pearson(n_failed, n)
+        cov = math.sqrt((1 - p) / (n * p)) if 0 < p < 1 else None
+    elif p_last > 0:
         deltas.append(math.sqrt((1 - p_last) / (n * p_last) * (1 + gamma)))
         low, high = _interval(p, deltas)
+        high = min(high, 1.0)
         cov = _cov(deltas)
     else:
         low, high = 0.0, p_level_product * clopper_pearson(0, n)[1]

@@ -26,6 +26,9 @@ Conventions:
   for a controller that estimates no disturbance, ``failure_time`` of a rollout that did not
   fail, the smooth surrogates of a rollout that did not ask for them
   (``SimConfig(surrogates=True)``: tuning, sensitivities and the worst-case search do).
+  Each declaration says what its ``nan`` means to a limit state (:attr:`Metric.nan`,
+  :attr:`Metric.requires`): a value not reached by ``T`` is above every threshold, a
+  metric the controller does not have is an error, any other ``nan`` is a failure.
 """
 
 from __future__ import annotations
@@ -150,6 +153,8 @@ class Reduction:
 
 
 Kind = Literal["float", "bool", "reason"]
+NanMeaning = Literal["failure", "inf"]
+NAN_MEANINGS = ("failure", "inf")  # Metric.nan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +175,16 @@ class Metric:
         summary: summaries give its median and quartiles per design cell.
         kind: ``"float"``, ``"bool"`` (``failed``) or ``"reason"`` (``failure_reason``).
         label: a short label for figures (default: the name).
+        nan: what a ``nan`` value of this metric means where a limit state bounds it
+            (``limit = "METRIC > VALUE"``, docs/reliability.md "Metrics that can be nan"):
+            ``"inf"``: a value not reached within the horizon (a rollout not settled by
+            ``T``, one that did not fail: its time is later than any threshold), so it is
+            above every threshold; ``"failure"``: no value exists, and the rollout counts
+            as a failure, never as safe.
+        requires: the :class:`~ipcjax.control.base.Controller` attribute without which
+            the metric does not exist at all (``estimation_rms``:
+            ``"estimates_disturbance"``): a limit on it for such a controller is an error,
+            not a column of ``nan``.
     """
 
     name: str
@@ -182,12 +197,32 @@ class Metric:
     summary: bool = False
     kind: Kind = "float"
     label: str = ""
+    nan: NanMeaning = "failure"
+    requires: str | None = None
 
     def __post_init__(self):
         if not self.name.isidentifier():
             raise BadInput(f"metric name {self.name!r}: must be a Python identifier")
         if self.kind not in ("float", "bool", "reason"):
             raise BadInput(f"metric {self.name}: kind {self.kind!r} must be float, bool or reason")
+        if self.nan not in NAN_MEANINGS:
+            raise BadInput(
+                f"metric {self.name}: nan = {self.nan!r}: must be one of {', '.join(NAN_MEANINGS)}"
+            )
+
+    def exists_for(self, controller) -> bool:
+        """Whether ``controller`` (a :class:`~ipcjax.control.base.Controller`) has this
+        metric at all (:attr:`requires`)."""
+        return self.requires is None or bool(getattr(controller, self.requires, False))
+
+    def limit_value(self, v, xp):
+        """``v`` (an array of this metric) as a limit state reads it: ``nan`` becomes
+        ``+inf`` where it means a value not reached (:attr:`nan` ``"inf"``) and stays
+        ``nan`` otherwise, for the limit state to count as a failure. ``xp``: ``numpy``
+        or ``jax.numpy``."""
+        if self.nan == "inf":
+            return xp.where(xp.isnan(v), xp.inf, v)
+        return v
 
     @property
     def axis_label(self) -> str:
@@ -206,6 +241,8 @@ class Metric:
             "summary": self.summary,
             "kind": self.kind,
             "label": self.label or self.name,
+            "nan": self.nan,
+            "requires": self.requires,
         }
 
 
@@ -357,6 +394,7 @@ _BUILT_IN = (
         "s",
         "last sample time with |x - x_ref| above its band; nan if not settled (SPEC §8)",
         _settling(lambda s: s.e_x, lambda s: s.band_x),
+        nan="inf",  # not settled by T: later than any settling threshold
         label="position settling time",
     ),
     Metric(
@@ -364,6 +402,7 @@ _BUILT_IN = (
         "s",
         "last sample time with |theta| above its band; nan if not settled (SPEC §8)",
         _settling(lambda s: s.e_theta, lambda s: s.band_theta),
+        nan="inf",  # not settled by T: later than any settling threshold
         label="angle settling time",
     ),
     Metric(
@@ -418,6 +457,7 @@ _BUILT_IN = (
         "time of the first sample outside the limits; nan if it did not fail",
         Reduction(final=lambda c, f: jnp.where(f.failed, f.failure_time, f.nan)),
         lower_is_better=None,
+        nan="inf",  # did not fail within T: later than any time threshold
         label="failure time",
     ),
     Metric(
@@ -425,6 +465,7 @@ _BUILT_IN = (
         "N",
         "RMS of d_hat - d over the inputs; nan for controllers that estimate no disturbance",
         control_sum(lambda s: s.est_error**2, _estimation_rms),
+        requires="estimates_disturbance",  # nan for every rollout of any other controller
         label="estimation RMS",
     ),
     Metric(

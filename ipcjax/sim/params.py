@@ -187,12 +187,10 @@ def check_seed(seed, label: str = "seed") -> int:
     :class:`~ipcjax.errors.BadInput`. ``True`` and ``1.5`` are not seeds; ``3.0`` is 3."""
     if isinstance(seed, bool) or not isinstance(seed, (int, float, np.integer, np.floating)):
         raise BadInput(f"{label} = {seed!r}: must be an integer in 0 ... 2^63 - 1")
-    if isinstance(seed, (float, np.floating)):
-        if not float(seed).is_integer():
-            raise BadInput(f"{label} = {seed!r}: must be an integer in 0 ... 2^63 - 1")
-        seed = int(seed)
-    if not 0 <= int(seed) <= MAX_SEED:
-        raise BadInput(f"{label} = {int(seed)}: must be an integer in 0 ... 2^63 - 1")
+    whole = float(seed).is_integer() if isinstance(seed, (float, np.floating)) else True
+    if not whole or not 0 <= int(seed) <= MAX_SEED:  # the value as written: 1e+30, not 10...
+        shown = float(seed) if isinstance(seed, (float, np.floating)) else int(seed)
+        raise BadInput(f"{label} = {shown!r}: must be an integer in 0 ... 2^63 - 1")
     return int(seed)
 
 
