@@ -8,6 +8,9 @@ then fetched whole by their ids.
 
 from __future__ import annotations
 
+import contextlib
+import shlex
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -15,14 +18,54 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as ds
+import pyarrow.parquet as pq
 
+from ipcjax import interrupt
 from ipcjax.control.registry import entry, option_names, registered, spec_label
 from ipcjax.figures.sweep import write_figures
+from ipcjax.interrupt import Interrupted, on_lost_signal
 from ipcjax.sim.metrics import metric, summary_names
 from ipcjax.sweep.stats import robustness_margin, summarize, worst_rollouts
-from ipcjax.sweep.store import rollouts_dataset
+from ipcjax.sweep.store import ROLLOUTS_FILE, rollouts_dataset
 
-__all__ = ["write_report", "summary_markdown"]
+__all__ = ["write_report", "summary_markdown", "report_interrupts"]
+
+
+def _interrupted_text(out: Path) -> str:
+    """What a signal during the report leaves: the whole table, and how to finish."""
+    table = out / ROLLOUTS_FILE
+    try:
+        n = f"all {pq.ParquetFile(table).metadata.num_rows:,} rollouts, "
+    except (OSError, pa.ArrowException):
+        n = ""
+    again = shlex.join(["ipcjax", "summarize", str(out)])
+    return (
+        f"the table {table} is complete and saved ({n}nothing is lost); the summary and "
+        f"figures may be unfinished: draw them again with: {again}"
+    )
+
+
+@contextlib.contextmanager
+def report_interrupts(out: str | Path):
+    """Inside, Ctrl-C or SIGTERM (the ``KeyboardInterrupt`` of
+    :func:`ipcjax.interrupt.terminate_like_ctrl_c`) becomes an
+    :class:`~ipcjax.interrupt.Interrupted` whose message says that ``out``'s table is
+    complete and how to write the report again; a signal whose exception is lost (the
+    fallback ends the process) says the same."""
+    out = Path(out)
+    # interrupt.py has no public way to read the note back; the one before is restored
+    # after, so that a later sweep of the same process (a study's variants) keeps its own
+    before = list(interrupt._LOST_NOTE)
+    on_lost_signal(lambda signum: f"interrupted by {signal.Signals(signum).name}: "
+                   + _interrupted_text(out))  # fmt: skip
+    try:
+        yield
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        raise Interrupted(signum, 0, 0, out, text=_interrupted_text(out)) from None
+    finally:
+        interrupt._LOST_NOTE[:] = before
+
 
 # What the statistics and figures read of each rollout (besides keys, axes and the metrics
 # declared summary=True); the summary table's own columns (the rest go below it).
@@ -192,6 +235,11 @@ def write_report(out: str | Path, figures: bool = True) -> str:
     the sweep in ``out`` (from its ``rollouts.parquet``); return the Markdown summary."""
     out = Path(out)
     path, meta = rollouts_dataset(out)
+    with report_interrupts(out):
+        return _write_report(out, path, meta, figures)
+
+
+def _write_report(out: Path, path: Path, meta: dict, figures: bool) -> str:
     design = meta["design"]
     axes = [a["name"] for a in design["axes"]]
     keys, dataset, frames, lacking = _read_groups(path, axes)

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from ipcjax.cli._common import Parser, file_error, first_paragraph, positive_int
+from ipcjax.cli._common import Parser, count, file_error, first_paragraph, path_text
 
 # `import ipcjax` makes one XLA host device per core, so a sweep fills every core.
 
@@ -23,10 +23,12 @@ def _parser(doc: str, name: str, variants=()) -> Parser:
     )
     parser = Parser(prog=f"python studies/{name}.py", description=first_paragraph(doc))
     parser.add_argument("--full", action="store_true", help="the large version")
-    parser.add_argument("--out", default=f"results/{name}", help=f"output folder ({where})")
+    parser.add_argument(
+        "--out", type=path_text, default=f"results/{name}", help=f"output folder ({where})"
+    )
     parser.add_argument(
         "--chunk-size",
-        type=positive_int,
+        type=count("chunk_size"),
         default=None,
         help="rollouts per chunk: the unit of writing, and all an interruption can lose "
         "(default: devices x lane width, 2048 on two CPU cores)",

@@ -115,8 +115,8 @@ PROBES = [
     ),
     (
         "substeps count in the work limit",
-        lambda d: ["simulate", "--substeps", "100000000", "--T", "1"],
-        "1e+11 integration steps; at most 1e+09",
+        lambda d: ["simulate", "--substeps", "1000", "--T", "1500"],
+        "1.5e+09 integration steps; at most 1e+09",
     ),
     (
         "two names setting one mass",
@@ -158,14 +158,14 @@ PROBES = [
             "sweep",
             config(
                 d,
-                text='design = "random"\nn_points = 1000000000\nseeds = 16\nT = 0.001\n'
+                text='design = "random"\nn_points = 100000000\nseeds = 16\nT = 0.001\n'
                 "[axes.mass_scale]\nlow = 0.5\nhigh = 2\n",
             ),
             "--out",
             d / "o",
             "--yes",
         ],
-        "rollouts: the design's row table needs about",
+        "rollouts = 3,600,000,000: must be in 1 ... 100,000,000",
     ),
     (
         "a box beyond the failure angle at its corner",

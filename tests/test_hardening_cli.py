@@ -212,6 +212,22 @@ def test_a_plugin_controller_that_breaks_the_loop_is_named_with_what_it_did(
         unregister(controller)
 
 
+def test_a_sweep_refused_at_its_first_trace_leaves_no_output_folder(tmp_path):
+    controller = f"user-{uuid.uuid4().hex[:8]}"
+    step = "return -10.0 * x, state, ipcjax.ControlInfo(jnp.nan, 0.0)"
+    name = _module(tmp_path, _CONTROLLER.format(step=step, name=controller))
+    (tmp_path / "d.toml").write_text(
+        f'plugins = ["{name}"]\ncontrollers = ["{controller}"]\nT = 0.01\nseeds = 1\n'
+        '[axes.mass_scale]\nvalues = [1.0]\n'
+    )
+    try:
+        result = cli_here("sweep", "d.toml", "--out", "o", "-q", cwd=tmp_path)
+        one_line_exit_2(result, f"controller {controller!r}", "u of shape (4,)")
+        assert not (tmp_path / "o").exists()
+    finally:
+        unregister(controller)
+
+
 def test_a_well_behaved_plugin_controller_runs_unchanged(tmp_path):
     controller = f"user-{uuid.uuid4().hex[:8]}"
     step = "return -(10.0 * x[2] + x[3]) * 0.0, state, ipcjax.ControlInfo(jnp.nan, 0.0)"

@@ -30,11 +30,12 @@ from scipy.stats import qmc
 from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry
+from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
-from ipcjax.sim.params import MAX_SEED
-from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table
+from ipcjax.sim.params import MAX_SEED, n_steps_for
+from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
 __all__ = [
     "Axis",
@@ -48,6 +49,33 @@ __all__ = [
 ]
 
 KINDS = ("grid", "zip", "random", "lhs", "sobol")
+# Keys of a design that only some kinds use: given to another kind, they would be ignored.
+KIND_KEYS = {
+    "n_points": ("random", "lhs", "sobol"),
+    "design_seed": ("random", "lhs", "sobol"),
+}
+
+
+def check_kind(kind) -> str:
+    """``kind`` if it is one of :data:`KINDS`, else a one-line :class:`BadInput`."""
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise BadInput(f"design = {kind!r}: must be one of {', '.join(KINDS)}")
+    return kind
+
+
+def check_seed(key: str, value, last: int = MAX_SEED, why: str = "") -> int:
+    """A seed: an integer in ``0 ... last`` (:data:`~ipcjax.sim.params.MAX_SEED`, 2^63 - 1,
+    the range of ``--seed``). A float is refused even when whole (``1.0``): a seed names
+    one random stream, and a float above 2^53 cannot even hold every integer."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or not (0 <= value <= last)
+    ):
+        whole = isinstance(value, float) and value.is_integer() and 0 <= value <= last
+        hint = " (write it without a decimal point)" if whole else ""
+        raise BadInput(f"{key} = {value!r}: must be an integer in 0 ... {last}{why}{hint}")
+    return int(value)
 
 
 class Axis(Uncertain):
@@ -57,6 +85,24 @@ class Axis(Uncertain):
     ``num`` quantiles of. Messages call it an axis."""
 
     ROLE: ClassVar[str] = "axis"
+
+    def __post_init__(self):
+        if isinstance(self.values, list | tuple):  # NumPy would take "1", [1, 2] and true
+            bad = [v for v in self.values if not is_number(v)]
+            if bad:
+                raise BadInput(f"axis {self.name}: values: {bad[0]!r} is not a number")
+        super().__post_init__()
+        if self.values is not None:  # a set of values has no points to count, no spacing
+            for key in ("num", "log"):
+                if getattr(self, key) not in (None, False):
+                    raise BadInput(
+                        f"axis {self.name}: {key} with values = [...]: {key} applies to a "
+                        "range (low, high); give one of them"
+                    )
+        if self.num is not None:
+            object.__setattr__(
+                self, "num", check_count("n_points", self.num, f"axis {self.name}: num")
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,6 +156,10 @@ class SweepDesign:
     allow_implausible: bool = False
 
     def __post_init__(self):
+        check_kind(self.kind)  # first: the checks below depend on it
+        for key in ("surrogates", "allow_implausible"):
+            if not isinstance(getattr(self, key), bool):
+                raise BadInput(f"{key} = {getattr(self, key)!r}: must be true or false")
         for name in ("axes", "controllers"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         if not isinstance(self.options, dict):
@@ -168,8 +218,6 @@ class SweepDesign:
             for c in owners:
                 for v in vals:
                     entry(c).options[option].validate(f"options.{option} ({c})", v)
-        if self.kind not in KINDS:
-            raise BadInput(f"design = {self.kind!r}: must be one of {', '.join(KINDS)}")
         if self.kind == "zip":
             lengths = {a.name: len(a.values) for a in self.axes if a.values is not None}
             if len(lengths) != len(self.axes) or len(set(lengths.values())) != 1:
@@ -178,43 +226,63 @@ class SweepDesign:
                     f"(got {lengths or 'ranges'})"
                 )
         elif self.kind != "grid":
-            if not (isinstance(self.n_points, int) and self.n_points >= 1):
-                raise BadInput(
-                    f"n_points = {self.n_points!r}: a {self.kind} design needs an integer >= 1"
-                )
+            if self.n_points is None:
+                raise BadInput(f"n_points: a {self.kind} design needs the number of its points")
+            object.__setattr__(self, "n_points", check_count("n_points", self.n_points))
             for a in self.axes:
                 if a.values is None and a.num is not None:
                     raise BadInput(
                         f"axis {a.name}: num applies to grids; a {self.kind} design uses n_points"
                     )
         else:
-            for a in self.axes:
-                a.grid()  # raises if a range has no num
-        if not (isinstance(self.seeds, int) and self.seeds >= 1):
-            raise BadInput(f"seeds = {self.seeds!r}: must be an integer >= 1")
-        last = MAX_SEED - (self.seeds - 1)  # the seeds run are first_seed ... + seeds - 1
-        if not (
-            isinstance(self.first_seed, int)
-            and not isinstance(self.first_seed, bool)
-            and 0 <= self.first_seed <= last
-        ):
-            raise BadInput(
-                f"first_seed = {self.first_seed!r}: must be an integer in 0 ... {last} (the "
-                "seeds first_seed ... first_seed + seeds - 1 must be <= 2^63 - 1)"
+            for a in self.axes:  # from the counts: a grid of 10^9 points is never built here
+                if a.size is None:
+                    raise BadInput(f"axis {a.name}: a grid needs num (or values)")
+            check_count(
+                "n_points",
+                math.prod(a.size for a in self.axes),
+                "grid points (the product of the axis sizes "
+                f"{' x '.join(str(a.size) for a in self.axes) or '1'})",
             )
+        seeds = COUNTS["elm_seeds"]
+        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
+            raise BadInput(
+                f"seeds = {self.seeds!r}: must be an integer >= 1, at most "
+                f"{seeds.maximum:,} ({seeds.why})"
+            )
+        check_count("elm_seeds", self.seeds, "seeds")
+        object.__setattr__(self, "design_seed", check_seed("design_seed", self.design_seed))
+        last = MAX_SEED - (self.seeds - 1)  # the seeds run are first_seed ... + seeds - 1
+        object.__setattr__(
+            self,
+            "first_seed",
+            check_seed(
+                "first_seed",
+                self.first_seed,
+                last,
+                " (the seeds first_seed ... first_seed + seeds - 1 must be <= 2^63 - 1)",
+            ),
+        )
         if self.scenario not in SCENARIOS:
             raise BadInput(f"scenario = {self.scenario!r}: must be one of {', '.join(SCENARIOS)}")
         if self.dtype not in ("float64", "float32"):
             raise BadInput(f"dtype = {self.dtype!r}: must be one of float64, float32")
-        if not isinstance(self.surrogates, bool):
-            raise BadInput(f"surrogates = {self.surrogates!r}: must be true or false")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise BadInput(f"dt = {self.dt!r}: must be > 0 s")
         if not (math.isfinite(self.T) and self.T >= self.dt):
             raise BadInput(f"T = {self.T!r}: must be >= dt = {self.dt:g} s")
+        _ = self.n_steps  # dt within its (plausible) range, T a whole number of samples
         for spec in self.structures():
             for n in names + list(self.values):
                 space.info(n, spec)  # raises if this controller has no such name
+        check_count("rollouts", self.n_rollouts())  # from the counts, before any row exists
+
+    @property
+    def n_steps(self) -> int:
+        """Samples per rollout, ``T / dt`` (:func:`ipcjax.sim.params.n_steps_for`), with
+        ``dt`` checked against its plausible range unless ``allow_implausible``."""
+        with space.implausible_allowed(self.allow_implausible):
+            return n_steps_for(self.T, self.dt)
 
     def n_design_points(self) -> int:
         """Rows of :meth:`points`, counted without drawing them."""
@@ -237,9 +305,15 @@ class SweepDesign:
     def points(self) -> pd.DataFrame:
         """The design points, one column per axis."""
         names = [a.name for a in self.axes]
-        if self.kind == "grid":
-            grid = list(itertools.product(*(a.grid() for a in self.axes)))
-            return pd.DataFrame(grid, columns=names)
+        if self.kind == "grid":  # itertools.product's order (the last axis fastest) in
+            # NumPy: 8 bytes per value, not a Python tuple per point
+            grids = [np.asarray(a.grid(), float) for a in self.axes]
+            n = math.prod(len(g) for g in grids)
+            cols, inner = {}, n
+            for name, g in zip(names, grids, strict=True):
+                inner //= len(g)
+                cols[name] = np.tile(np.repeat(g, inner), n // (len(g) * inner))
+            return pd.DataFrame(cols, index=pd.RangeIndex(n))
         if self.kind == "zip":
             return pd.DataFrame({a.name: np.asarray(a.values) for a in self.axes})
         d = len(self.axes)
@@ -348,11 +422,19 @@ def flatten_tables(table: dict, is_leaf, where: str, prefix: str = "") -> dict:
     for key, value in table.items():
         name = f"{prefix}{key}"
         if is_leaf(value):
-            out[name] = value
+            inner = {name: value}
         elif isinstance(value, dict) and value:
-            out.update(flatten_tables(value, is_leaf, where, name + "."))
+            inner = flatten_tables(value, is_leaf, where, name + ".")
         else:
-            raise BadInput(f"{where} {name}: must be a table with low/high/num or values")
+            what = "a number" if where == "set" else "a table with low/high/num or values"
+            raise BadInput(f"{where} {name}: must be {what}")
+        for n in inner:  # ["gains.k1"] and [gains.k1] are two TOML keys, one name
+            if n in out:
+                raise BadInput(
+                    f'{where} {n} is given twice (a quoted key "{n}" and nested tables '
+                    "name the same parameter): give it once"
+                )
+        out.update(inner)
     return out
 
 
@@ -376,10 +458,24 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
     ``base`` is the folder relative gains-file paths start from."""
     unknown = set(raw) - _TOP_KEYS
     if unknown:
+        # the other TOML files of examples/: say which command reads them
+        if {"inputs", "limit"} & set(raw):
+            hint = "this is a reliability model: ipcjax reliability FILE"
+        elif all(isinstance(v, dict) and v and set(v) <= _AXIS_KEYS for v in raw.values()):
+            hint = "this is a box of parameter ranges: ipcjax worst-case --box FILE"
+        else:
+            hint = "a controller's options go in an [options] table: NAME = [values]"
         raise BadInput(
             f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))} "
-            "(a controller's options go in an [options] table: NAME = [values])"
+            f"({hint})"
         )
+    kind = check_kind(raw.get("design", "grid"))  # first: which other keys apply depends on it
+    for key, kinds in KIND_KEYS.items():
+        if key in raw and kind not in kinds:
+            raise BadInput(
+                f"{key} = {raw[key]!r}: design = {kind!r} does not use it (only "
+                f"{', '.join(kinds)} designs take {key}); remove it or change the design"
+            )
     if "plugins" in raw:  # first: the controllers and options below may be theirs
         plugins.load_all(raw["plugins"], beside=base)
     axes_raw = raw.get("axes", {})  # none: one point, the scenario with its fixed values
@@ -413,7 +509,7 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
             if isinstance(kw[key], bool) or not isinstance(kw[key], int | float):
                 raise BadInput(f"{key} = {kw[key]!r}: must be a number (s)")
             kw[key] = float(kw[key])
-    return SweepDesign(axes=tuple(axes), kind=raw.get("design", "grid"), values=fixed, **kw)
+    return SweepDesign(axes=tuple(axes), kind=kind, values=fixed, **kw)
 
 
 def load_design(path: str | Path) -> SweepDesign:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -32,7 +33,6 @@ from ipcjax.interrupt import (
     raise_if_interrupted,
     wait_for,
 )
-from ipcjax.sim.params import n_steps_for
 from ipcjax.sweep.design import SweepDesign, rollout_table
 from ipcjax.sweep.population import (  # the evaluator the engine adds files around
     check_points,
@@ -129,7 +129,7 @@ def check_size(design: SweepDesign) -> int:
     """The limits on a design's work, checked from its counts alone (before any row is
     built): total closed-loop steps, and memory for the row table. Returns the number of
     rollouts."""
-    n_steps = n_steps_for(design.T, design.dt)
+    n_steps = design.n_steps
     n = design.n_rollouts()
     if n * n_steps > MAX_SWEEP_STEPS:
         raise BadInput(
@@ -156,6 +156,52 @@ def _checked_table(design: SweepDesign) -> pd.DataFrame:
         for start in range(0, len(rows), _CHECK_ROWS):
             params_for_rows(design, spec, rows.iloc[start : start + _CHECK_ROWS])
     return table
+
+
+class _Progress:
+    """The progress bar of a sweep, which is truthful while it compiles.
+
+    The first chunk of each structure compiles its programs first (seconds, more than
+    the chunk itself on a small sweep). Until the first computed chunk is back the line
+    says ``compiling ...``, not a bar at 0 % whose rate, and so its time left, counts
+    the compilation as work; the bar then starts from the rows already done, and its
+    rate (hence its ETA) comes from the chunks after that one."""
+
+    def __init__(self, total: int, disable: bool):
+        self.total, self.disable = total, disable
+        self.done, self.bar, self.waiting = 0, None, False
+
+    def computing(self, spec, first_of_structure: bool) -> None:
+        if self.disable:
+            return
+        if self.bar is None and not self.waiting:
+            self.waiting = True
+            print(
+                f"sweep: compiling {spec.label} and running its first chunk ...",
+                file=sys.stderr,
+                flush=True,
+            )
+        elif self.bar is not None and first_of_structure:
+            self.bar.set_postfix_str(f"compiling {spec.label}", refresh=True)
+
+    def update(self, n: int) -> None:
+        self.done += n
+        if self.disable:
+            return
+        if self.bar is None:
+            if not self.waiting:  # rows found on disk (resume): nothing compiled yet
+                return
+            from tqdm import tqdm  # a text bar: no widget needed in a notebook
+
+            self.bar = tqdm(total=self.total, initial=self.done, unit="rollout", smoothing=0.1)
+            return
+        if self.bar.postfix:
+            self.bar.set_postfix_str("", refresh=False)
+        self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run_sweep(
@@ -234,16 +280,14 @@ def run_sweep(
                 "to replace it"
             )
     if on_start is not None:
-        on_start(total, n_steps_for(design.T, design.dt), devs)
+        on_start(total, design.n_steps, devs)
     if rank == 0:
         prepare_folder(out, resume=resume, overwrite=overwrite)
         chunk_dir.mkdir(parents=True, exist_ok=True)
         write_text(manifest_path, json.dumps(manifest, indent=1))
     _barrier("ipcjax-sweep-start")  # nobody computes before the folder is clean
 
-    from tqdm import tqdm  # a text bar: no widget needed in a notebook
-
-    bar = tqdm(total=total, unit="rollout", disable=quiet or rank > 0, smoothing=0.1)
+    progress = _Progress(total, disable=quiet or rank > 0)
     paths, g, saved = [], 0, 0
     with deferred_interrupts() as flag:
         try:  # the bar ends its line first, so that a message starts on its own
@@ -255,6 +299,7 @@ def run_sweep(
                     mine, g = g % n_proc == rank, g + 1
                     done = resume and path.exists() and read_chunk(path, block) is not None
                     if mine and not done:
+                        progress.computing(spec, first_of_structure=c_idx == 0)
                         m = dispatch(design, spec, block, devs, lanes)
                         if not wait_for(m, flag):  # a signal, and the chunk is still running
                             raise Interrupted(
@@ -265,10 +310,17 @@ def run_sweep(
                         if on_chunk is not None:
                             on_chunk(path.stem)
                     saved += len(block) if mine else 0
-                    bar.update(len(block))
+                    progress.update(len(block))
                     raise_if_interrupted(flag, saved, total, chunk_dir)
+        except BadInput:  # refused at its first trace (a plugin's shapes): leave no husk
+            if rank == 0 and not resume and not any(chunk_dir.iterdir()):
+                manifest_path.unlink(missing_ok=True)
+                chunk_dir.rmdir()
+                if not any(out.iterdir()):
+                    out.rmdir()
+            raise
         finally:
-            bar.close()
+            progress.close()
         _barrier("ipcjax-sweep-chunks")  # every chunk is on disk
         if rank > 0:
             return None

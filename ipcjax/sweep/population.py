@@ -35,13 +35,14 @@ import pyarrow as pa
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.batch import LANES, default_lanes, lane_runner, pad_to_lanes
 from ipcjax.sim.loop import rollout
-from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, n_steps_for
+from ipcjax.sim.params import SimConfig, SimParams, check_initial_state
 from ipcjax.sweep.design import Axis, SweepDesign, option_columns, rollout_table
 
 __all__ = [
@@ -140,8 +141,9 @@ def sweep_lanes(devices) -> int:
 
 
 def check_sizes(chunk_size, lanes):
-    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int):
         raise BadInput(f"chunk_size = {chunk_size!r}: must be an integer >= 1")
+    check_count("chunk_size", chunk_size)
     if not (isinstance(lanes, int) and lanes >= 1):
         raise BadInput(f"lanes = {lanes!r}: must be an integer >= 1")
 
@@ -195,7 +197,7 @@ def sim_config(
     of a design takes its structure from here, so a float32 design is float32 everywhere."""
     return SimConfig(
         controller=spec,
-        n_steps=n_steps_for(design.T, design.dt),
+        n_steps=design.n_steps,
         dtype=design.dtype,
         surrogates=design.surrogates if surrogates is None else surrogates,
         checkpoint=checkpoint,
