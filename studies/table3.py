@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 import ipcjax
-from ipcjax.cli._common import Parser, first_paragraph, positive_int
+from ipcjax.cli._common import Parser, count, first_paragraph, path_text
 from ipcjax.control import entry
 from ipcjax.paper import REPRODUCTION_TOLERANCE, TABLE3
 from ipcjax.sim import batch_metrics, metrics
@@ -197,8 +197,8 @@ def figures(out: Path, composition: str = "hierarchical", elm_law: str = "lyapun
 
 def main(argv=None) -> int:
     parser = Parser(prog="python studies/table3.py", description=first_paragraph(__doc__))
-    parser.add_argument("--seeds", type=positive_int, default=200, help="ELM seeds per cell")
-    parser.add_argument("--out", default="results/table3", help="output folder")
+    parser.add_argument("--seeds", type=count("elm_seeds"), default=200, help="ELM seeds per cell")
+    parser.add_argument("--out", type=path_text, default="results/table3", help="output folder")
     parser.add_argument("--no-figures", action="store_true", help="the table only")
     args = parser.parse_args(argv)
     out = Path(args.out)

@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from ipcjax.cli._common import Parser, first_paragraph, positive_int
+from ipcjax.cli._common import Parser, count, first_paragraph, path_text
 from ipcjax.paper import TABLE3
 from ipcjax.report import number_text
 from ipcjax.sweep.design import Axis, SweepDesign
@@ -104,8 +104,8 @@ def _paper_table(result) -> str:
 
 def main(argv=None) -> int:
     ap = Parser(prog="python studies/tune_gains.py", description=first_paragraph(__doc__))
-    ap.add_argument("--steps", type=positive_int, default=40, help="Adam iterations per run")
-    ap.add_argument("--out", default="results/tuning", help="output folder")
+    ap.add_argument("--steps", type=count("steps"), default=40, help="Adam iterations per run")
+    ap.add_argument("--out", type=path_text, default="results/tuning", help="output folder")
     ap.add_argument("--skip-paper", action="store_true", help="skip part 2")
     ap.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")
     args = ap.parse_args(argv)

@@ -35,7 +35,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from ipcjax.cli._common import Parser, first_paragraph, positive_int
+from ipcjax.cli._common import Parser, count, first_paragraph, path_text
 from ipcjax.control import CONTROLLERS
 from ipcjax.figures import save_figure
 from ipcjax.figures.worstcase import critical_figure
@@ -92,13 +92,13 @@ def _fmt_mass(row) -> str:
 
 def main(argv=None) -> int:
     ap = Parser(prog="python studies/worst_case.py", description=first_paragraph(__doc__))
-    ap.add_argument("--starts", type=positive_int, default=8, help="gradient starts per search")
-    ap.add_argument("--steps", type=positive_int, default=10, help="Adam steps per start")
-    ap.add_argument("--seeds", type=positive_int, default=2, help="search seeds per controller")
+    ap.add_argument("--starts", type=count("starts"), default=8, help="gradient starts per search")
+    ap.add_argument("--steps", type=count("steps"), default=10, help="Adam steps per start")
+    ap.add_argument("--seeds", type=count("seeds"), default=2, help="search seeds per controller")
     ap.add_argument(
-        "--critical-seeds", type=positive_int, default=4, help="ELM seeds per critical mass"
+        "--critical-seeds", type=count("seeds"), default=4, help="ELM seeds per critical mass"
     )
-    ap.add_argument("--out", default="results/worst_case", help="output folder")
+    ap.add_argument("--out", type=path_text, default="results/worst_case", help="output folder")
     args = ap.parse_args(argv)
     for name in ("starts", "steps", "seeds", "critical_seeds"):
         if getattr(args, name) < 1:

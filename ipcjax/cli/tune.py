@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import number, path_text, positive_int
+from ipcjax.cli._common import count, number, path_text
 from ipcjax.cli._options import add_option_flags, controller_spec, given_options
 from ipcjax.errors import BadInput
 
@@ -42,7 +42,9 @@ def add_parser(sub) -> None:
         help="the gains to tune, comma-separated (default: every gain)",
     )
     p.add_argument("--start", metavar="FILE.json", help="start from a gains file (default Table 2)")
-    p.add_argument("--steps", type=positive_int, default=None, help="Adam iterations (default 40)")
+    p.add_argument(
+        "--steps", type=count("steps"), default=None, help="Adam iterations (default 40)"
+    )
     p.add_argument("--learning-rate", type=number, default=None, help="Adam step (default 0.05)")
     p.add_argument(
         "--objective",
@@ -102,6 +104,11 @@ def run(args) -> int:
             if text.startswith(f"{key} = "):
                 text = f"--{key.replace('_', '-')}" + text[len(key) :]
         raise BadInput(text) from None
+    if args.cvar_level is not None and cfg.objective != "cvar":
+        raise BadInput(
+            f"--cvar-level {args.cvar_level:g}: applies to --objective cvar only "
+            f"(the objective is {cfg.objective})"
+        )
     out = Path(args.out or Path("results") / "tuning" / cfg.controller)
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out}: exists and is not a folder")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ipcjax.cli._common import LazyChoices, add_implausible_option, number, path_text, positive_int
+from ipcjax.cli._common import LazyChoices, add_implausible_option, count, number, path_text
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.errors import BadInput
 
@@ -63,8 +63,8 @@ def add_parsers(sub) -> None:
         metavar="FILE.toml",
         help="one [NAME] table with low, high (and log = true) per parameter",
     )
-    w.add_argument("--starts", type=positive_int, default=16, help="starts, one batch")
-    w.add_argument("--steps", type=positive_int, default=20, help="Adam steps per start")
+    w.add_argument("--starts", type=count("starts"), default=16, help="starts, one batch")
+    w.add_argument("--steps", type=count("steps"), default=20, help="Adam steps per start")
     w.add_argument(
         "--severity",
         choices=LazyChoices(_severity_names),
@@ -72,10 +72,10 @@ def add_parsers(sub) -> None:
         default="max_theta",
         help="what to maximise, one of %(choices)s (max_theta: soft max |theta| + failure barrier)",
     )
-    w.add_argument("--seeds", type=positive_int, default=1, help="search seeds (0, 1, ...)")
+    w.add_argument("--seeds", type=count("seeds"), default=1, help="search seeds (0, 1, ...)")
     w.add_argument(
         "--grad-cost",
-        type=positive_int,
+        type=count("grad_cost"),
         default=8,
         help="rollouts a gradient evaluation counts as, for the equal-cost baseline",
     )
@@ -115,17 +115,21 @@ def add_parsers(sub) -> None:
     b.add_argument(
         "--direction",
         choices=("up", "down"),
-        default="up",
-        help="walk from the nominal value up or down the range",
+        default=None,
+        help="one parameter: walk from the nominal value up (default) or down the range",
     )
     b.add_argument(
         "--seeds",
-        type=positive_int,
-        default=8,
-        help="ELM seeds (controllers without a key run one)",
+        type=count("seeds"),
+        default=None,
+        help="one parameter: ELM seeds (default 8; controllers without a key run one)",
     )
-    b.add_argument("--tolerance", type=number, default=1e-3, help="relative bracket width")
-    b.add_argument("--rays", type=positive_int, default=24, help="rays of a 2-D boundary")
+    b.add_argument(
+        "--tolerance", type=number, default=1e-3, help="relative bracket width, 1e-12 ... 1"
+    )
+    b.add_argument(
+        "--rays", type=count("rays"), default=None, help="with --param2: rays (default 24)"
+    )
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=run_boundary)
 
@@ -140,7 +144,7 @@ def _base(args):
     return SweepDesign(
         scenario=args.scenario,
         T=args.T,
-        seeds=getattr(args, "seeds", 1),
+        seeds=1,  # the ELM seed of a search is first_seed; a boundary passes its own seeds
     )
 
 
@@ -148,7 +152,9 @@ def run_worst_case(args) -> int:
     from ipcjax.cli.sweep import check_output_folder
     from ipcjax.worstcase.box import load_box
     from ipcjax.worstcase.run import compare_searches, write_worst_case
+    from ipcjax.worstcase.search import check_search
 
+    check_search(args.starts, args.steps, args.grad_cost)  # the budget, before anything
     box = load_box(args.box)
     base = _base(args)
     spec = controller_spec(args)
@@ -199,10 +205,20 @@ def run_boundary(args) -> int:
             decl.check_plausible(v, f"{flag} {lo:g}:{hi:g}: {name}")
         return Input(name, lo, hi, log=log)
 
-    if not 0 < args.tolerance < 1:
-        raise BadInput(f"--tolerance = {args.tolerance:g}: must be in (0, 1)")
+    from ipcjax.worstcase.boundary import TOLERANCE_MIN
+
+    if not TOLERANCE_MIN <= args.tolerance < 1:
+        raise BadInput(f"--tolerance = {args.tolerance:g}: must be in [{TOLERANCE_MIN:g}, 1)")
     if args.range2 is not None and args.param2 is None:
         raise BadInput("--range2 needs --param2 (the parameter it is the range of)")
+    if args.rays is not None and args.param2 is None:
+        raise BadInput("--rays needs --param2: the rays of a 2-D boundary")
+    for flag, value in (("--seeds", args.seeds), ("--direction", args.direction)):
+        if value is not None and args.param2 is not None:
+            raise BadInput(
+                f"{flag}: applies to one parameter; a 2-D boundary (--param2) walks rays "
+                "from the low corner with one seed"
+            )
     x = dim(args.param, args.range, "--range")
     y = dim(args.param2, args.range2, "--range2") if args.param2 else None
     if y is not None and y.name == x.name:
@@ -219,10 +235,10 @@ def run_boundary(args) -> int:
         x,
         y,
         base=_base(args),
-        seeds=args.seeds,
-        direction=args.direction,
+        seeds=(args.seeds or 8) if y is None else None,
+        direction=args.direction or "up",
         tolerance=args.tolerance,
-        rays=args.rays,
+        rays=args.rays or 24,
         out=out,
     )
     if args.json:

@@ -43,6 +43,7 @@ from scipy.stats import qmc, sobol_indices
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_jacobians
@@ -68,9 +69,7 @@ class _Interval(NamedTuple):
 def saltelli_sample(inputs: Sequence[Input], n: int, seed: int = 0):
     """``(A, B, AB)`` in the uniform coordinates ``z``: shapes ``(d, n)``, ``(d, n)``,
     ``(d, d, n)`` (``AB[i]`` is ``A`` with row ``i`` from ``B``)."""
-    if n < 2 or n & (n - 1):
-        raise BadInput(f"n = {n}: must be a power of 2 (>= 2), as Sobol' balance needs")
-    d = len(inputs)
+    n, d = _check_sample(inputs, n, seed)
     u = qmc.Sobol(d=2 * d, scramble=True, seed=seed).random(n).T
     lo = np.array([i.z_range[0] for i in inputs])[:, None]
     hi = np.array([i.z_range[1] for i in inputs])[:, None]
@@ -78,6 +77,37 @@ def saltelli_sample(inputs: Sequence[Input], n: int, seed: int = 0):
     AB = np.tile(A, (d, 1, 1))
     AB[np.arange(d), np.arange(d)] = B
     return A, B, AB
+
+
+def _check_sample(inputs, n, seed) -> tuple[int, int]:
+    """``(n, d)`` of a Saltelli sample, every count and seed checked before any work: ``n``
+    a power of 2, ``n (d + 2)`` evaluations within the ``samples`` limit, distinct
+    inputs, a seed in ``0 ... 2^32 - 1``."""
+    inputs = list(inputs)
+    if not inputs or not all(isinstance(i, Input) for i in inputs):
+        raise BadInput(f"inputs = {inputs!r}: give at least one Input(name, low, high)")
+    names = [i.name for i in inputs]
+    if len(set(names)) != len(names):
+        raise BadInput(f"inputs {names}: each name may appear once")
+    whole = isinstance(n, int) and not isinstance(n, bool)
+    if not whole or n < 2 or n & (n - 1):
+        raise BadInput(f"n = {n!r}: must be a power of 2 (>= 2), as Sobol' balance needs")
+    d = len(inputs)
+    check_count("samples", n * (d + 2), f"evaluations n (d + 2) = {n:,} x {d + 2}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise BadInput(f"seed = {seed!r}: must be a whole number in 0 ... 2^32 - 1")
+    return n, d
+
+
+def _interval(result) -> _Interval:
+    """A bootstrap interval, where every resample gave the same index (an input with no
+    effect: all 0) that value at both ends; SciPy's BCa interval is NaN there."""
+    low = np.atleast_1d(np.asarray(result.confidence_interval.low, float)).copy()
+    high = np.atleast_1d(np.asarray(result.confidence_interval.high, float)).copy()
+    dist = np.asarray(result.bootstrap_distribution, float).reshape(len(low), -1)
+    same = np.all(dist == dist[:, :1], axis=1) & np.isfinite(dist[:, 0])
+    low[same], high[same] = dist[same, 0], dist[same, 0]
+    return _Interval(low, high)
 
 
 def _points(inputs, A, B, AB) -> pd.DataFrame:
@@ -127,12 +157,23 @@ def sobol_analysis(
         ``S1_high``, ``ST``, ``ST_low``, ``ST_high``, ``variance``, ``failures``,
         ``policy``), and every evaluation with its sample block (``A``, ``B``, ``AB<i>``).
     """
-    d = len(inputs)
+    d = _check_sample(inputs, n, seed)[1]
+    if not (isinstance(confidence, float | int) and 0 < confidence < 1):
+        raise BadInput(f"confidence = {confidence!r}: must be in (0, 1)")
+    check_count("budget", n_resamples, "n_resamples")
+    check_count("samples", n_resamples * n, f"n_resamples x n = {n_resamples:,} x {n:,}")
+    metrics = tuple(metrics)
+    if not metrics:
+        raise BadInput("metrics: name at least one metric (or 'failed')")
     A, B, AB = saltelli_sample(inputs, n, seed)
     points = _points(inputs, A, B, AB)
     out = model(points)
     if len(out) != len(points):
         raise BadInput(f"model returned {len(out)} rows for {len(points)} points")
+    missing = [m for m in metrics if m != "failed" and m not in out]
+    if missing:
+        columns = ", ".join(c for c in out.columns if c not in points)
+        raise BadInput(f"metric {missing[0]!r}: not among the model's outputs ({columns})")
     failed = out["failed"].to_numpy(bool) if "failed" in out else np.zeros(len(out), bool)
     block = np.repeat(["A", "B", *[f"AB{i}" for i in range(d)]], n)
     evaluations = pd.concat([points, out.drop(columns=list(points), errors="ignore")], axis=1)
@@ -167,8 +208,7 @@ def sobol_analysis(
                 warnings.simplefilter("ignore")  # SciPy warns when BCa falls back; they stand
                 boot = res.bootstrap(confidence_level=confidence, n_resamples=n_resamples)
             s1, st = np.atleast_1d(res.first_order), np.atleast_1d(res.total_order)
-            ci1 = boot.first_order.confidence_interval
-            cit = boot.total_order.confidence_interval
+            ci1, cit = _interval(boot.first_order), _interval(boot.total_order)
         for k, inp in enumerate(inputs):
             rows.append(
                 {

@@ -41,6 +41,9 @@ def one_at_a_time(
         One row per controller and value: ``rollouts``, ``failed``, ``failure_rate``,
         ``median``, ``p5``, ``p95`` of the metric over the rollouts that did not fail.
     """
+    from ipcjax.sim.metrics import metric as declared_metric
+
+    declared_metric(metric)  # an unknown name fails before any rollout, the known ones listed
     base = base or SweepDesign(axes=(Axis(name, values=tuple(values)),), seeds=4)
     design = dataclasses.replace(
         base, axes=(Axis(name, values=tuple(values)),), controllers=tuple(controllers)

@@ -23,6 +23,7 @@ from pathlib import Path
 from ipcjax import plugins
 from ipcjax._toml import read_toml
 from ipcjax.control.registry import entry
+from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, read_gains
 from ipcjax.model.scenarios import SCENARIOS
@@ -94,8 +95,13 @@ class TuneConfig:
             )
         if not 0 < self.cvar_level < 1:
             raise BadInput(f"cvar_level = {self.cvar_level!r}: must be in (0, 1)")
+        object.__setattr__(self, "steps", check_count("steps", self.steps))
+        if not isinstance(self.baselines, bool):
+            raise BadInput(f"baselines = {self.baselines!r}: must be true or false")
+        seed = self.search_seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+            raise BadInput(f"search_seed = {seed!r}: must be a whole number in 0 ... 2^31 - 1")
         for name, v, ok, allowed in (
-            ("steps", self.steps, isinstance(self.steps, int) and self.steps >= 1, ">= 1"),
             ("learning_rate", self.learning_rate, _positive(self.learning_rate), "> 0, finite"),
             ("clip", self.clip, _positive(self.clip), "> 0, finite"),
         ):
@@ -239,13 +245,7 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
         base = path.parent
         kw["start"] = read_gains(base / raw["start"], controller=name)[1]
     if "weights" in raw:
-        if not isinstance(raw["weights"], dict):
-            raise BadInput("weights: must be a table")
-        try:
-            kw["weights"] = Weights(**raw["weights"])
-        except TypeError:
-            allowed = ", ".join(f.name for f in dataclasses.fields(Weights))
-            raise BadInput(f"weights: unknown weight; allowed: {allowed}") from None
+        kw["weights"] = _weights(raw["weights"])
     for key in (
         "objective",
         "cvar_level",
@@ -258,6 +258,23 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
         if key in raw:
             kw[key] = raw[key]
     return default_config(name, **kw)
+
+
+def _weights(raw) -> Weights:
+    """``[weights]``: a number per named weight, and ``[weights.metrics]`` (metric = weight);
+    a key that is none of them is named, with the allowed ones."""
+    allowed = [f.name for f in dataclasses.fields(Weights)]
+    if not isinstance(raw, dict):
+        raise BadInput(f"weights = {raw!r}: must be a table of {', '.join(allowed)}")
+    for key in raw:
+        if key not in allowed:
+            raise BadInput(f"weights: unknown weight {key!r}: allowed are {', '.join(allowed)}")
+    if "metrics" in raw and not isinstance(raw["metrics"], dict):
+        raise BadInput(
+            f"weights.metrics = {raw['metrics']!r}: must be a table [weights.metrics] of "
+            "METRIC = weight"
+        )
+    return Weights(**raw)
 
 
 def _design(raw, controller, path, where) -> SweepDesign:

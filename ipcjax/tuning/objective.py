@@ -72,6 +72,9 @@ class Weights:
                 )
             _check_weight(f"weights.metrics.{name}", v)
         object.__setattr__(self, "metrics", pairs)
+        named = [getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "metrics"]
+        if not any(named) and not any(v for _, v in pairs):
+            raise BadInput("weights: all zero; the cost would be 0 for any gains: weigh something")
 
 
 def _check_weight(label, v):

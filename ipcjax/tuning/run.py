@@ -21,9 +21,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import jax.numpy as jnp
+import matplotlib.ticker as mticker
 import numpy as np
 import pandas as pd
 
+from ipcjax.counts import check_count
 from ipcjax.figures import save_figure
 from ipcjax.gainsfile import write_gains
 from ipcjax.interrupt import raise_pending
@@ -65,6 +67,12 @@ def run_tuning(
     start_label = "start" if cfg.start else "Table 2"
     par = make_parametrization(cfg.controller, cfg.free, cfg.start, cfg.bounds)
     train = training_set(cfg.train, cfg.spec)
+    # the gradient's rollouts, and the baselines' equal budget, from the counts alone
+    check_count(
+        "budget",
+        (cfg.steps + 1) * int(train.keys.shape[0]),
+        f"(steps + 1) x training rollouts = {cfg.steps + 1:,} x {int(train.keys.shape[0]):,}",
+    )
     obj = Objective(train, par, cfg.weights, cfg.objective, cfg.cvar_level)
     theta0 = par.theta()
     out.mkdir(parents=True, exist_ok=True)  # only once everything above has been checked
@@ -196,7 +204,7 @@ def report_markdown(r: TuningResult) -> str:
         "Equal budgets in rollouts: a gradient step on the training batch counts as its "
         "rollouts; its backward pass costs more wall time, shown beside it.",
         "",
-        "## Held out (other seeds, masses and disturbances; 10 s)",
+        f"## Held out (other seeds, masses and disturbances; {_horizons(cfg)})",
         "",
         "| design | method | failed | angle RMS median / p95 (rad) | position RMS median / "
         "p95 (m) | settling median (s) | energy median (N^2 s) | chattering median (N) |",
@@ -234,6 +242,12 @@ def report_markdown(r: TuningResult) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _horizons(cfg) -> str:
+    """The held-out designs' horizons in words: ``"10 s"``, or ``"0.5-10 s"``."""
+    T = sorted({float(d.T) for d in cfg.heldout.values()})
+    return f"{T[0]:g} s" if len(T) == 1 else f"{T[0]:g}-{T[-1]:g} s"
+
+
 def _describe(cfg: TuneConfig) -> dict:
     return {
         "controller": cfg.controller,
@@ -260,22 +274,73 @@ def _slug(method: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in method).strip("_").lower()
 
 
+# Below this ratio of the largest to the smallest objective a log axis labels one tick or
+# none: the curve is drawn as the change from the start, in %, on a linear axis instead.
+NARROW_RATIO = 2.5
+
+
+def _positional(values) -> list[str]:
+    """Tick labels in positional notation with as few significant digits as write every
+    value exactly (to a millionth of the ticks' spacing): 10, 2, 0.05, -12.5 (never 1e+01,
+    never -12 for -12.5)."""
+    values = [float(v) for v in values]
+    finite = sorted({v for v in values if np.isfinite(v)})
+    gaps = np.diff(finite)
+    scale = float(gaps.min()) if gaps.size else max(abs(finite[0]) if finite else 1.0, 1e-300)
+    for digits in range(1, 17):
+        rounded = [float(f"{v:.{digits}g}") for v in values]
+        if all(abs(r - v) <= 1e-6 * scale for r, v in zip(rounded, values, strict=True)):
+            break
+    return [np.format_float_positional(r, trim="-") for r in rounded]
+
+
+class _Positional(mticker.Formatter):
+    """:func:`_positional` as a matplotlib formatter."""
+
+    def format_ticks(self, values):
+        return _positional(values)
+
+    def __call__(self, x, pos=None):
+        return _positional([x])[0]
+
+
 def _loss_figure(searches, cfg, per_eval, out: Path):
+    """The training objective against the rollouts spent, every method: a log axis in
+    plain numbers over a wide range; the change from the starting gains in % over a
+    narrow one (a run that moves the objective by 0.1 % reads -0.1 %, not 9.99x10^-1)."""
     import matplotlib.pyplot as plt
+
+    from ipcjax.figures.ticks import log_axis
+
+    finite = [st.loss for s in searches.values() for st in s.history if np.isfinite(st.loss)]
+    lo, hi = (min(finite), max(finite)) if finite else (1.0, 1.0)
+    narrow = not (lo > 0 and hi / lo >= NARROW_RATIO)
+
+    def shown(v):  # the objective as drawn
+        v = np.asarray(v, float)
+        return 100.0 * (v - 1.0) if narrow else v
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for method, s in searches.items():
         x = [st.rollouts for st in s.history]
         y = [st.loss for st in s.history]
         best = np.minimum.accumulate(np.where(np.isfinite(y), y, np.inf))
-        (line,) = ax.plot(x, y, lw=0.8, alpha=0.45, marker="." if len(x) < 60 else None)
-        ax.plot(x, best, lw=1.8, color=line.get_color(), label=f"{method}: best {s.loss:.3g}")
-    ax.set_yscale("log")
-    finite = [st.loss for s in searches.values() for st in s.history if np.isfinite(st.loss)]
-    if finite and max(finite) > 1:  # a labelled decade above the data, so values > 1 read
-        ax.set_ylim(top=10 ** np.ceil(np.log10(max(finite) * 1.05)))
+        best = np.where(np.isfinite(best), best, np.nan)  # nothing finite yet: no line
+        (line,) = ax.plot(x, shown(y), lw=0.8, alpha=0.45, marker="." if len(x) < 60 else None)
+        value = f"{100 * (s.loss - 1):+.3g} %" if narrow else f"{s.loss:.3g}"
+        ax.plot(x, shown(best), lw=1.8, color=line.get_color(), label=f"{method}: best {value}")
+    if narrow:
+        ax.axhline(0.0, color="0.5", lw=0.8, ls=":")  # the starting gains
+        ax.yaxis.set_major_formatter(_Positional())
+        ax.set_ylabel("training objective: change from the starting gains (%)")
+    else:
+        # a labelled decade above the data when it rises past the start, so values > 1 read
+        top = 10 ** np.ceil(np.log10(hi * 1.05)) if hi > 1 else hi * 1.05
+        log_axis(ax, lo / 1.05, top, which="y")
+        ax.yaxis.set_major_formatter(_Positional())
+        ax.set_ylim(lo / 1.05, top)
+        ax.set_ylabel("training objective (1 = starting gains)")
     ax.set_xlabel(f"rollouts spent ({per_eval} per evaluation, T = {cfg.train.T:g} s each)")
-    ax.set_ylabel("training objective (1 = starting gains)")
     ax.set_title(
         f"Tuning {cfg.controller}: objective per evaluation (thin) and best so far (thick)",
         fontsize=10,
@@ -293,7 +358,8 @@ def _heldout_figure(df, cfg, out: Path):
 
     designs = list(cfg.heldout)
     methods = list(dict.fromkeys(df.method))
-    fig, axes = plt.subplots(1, len(designs), figsize=(2.6 * len(designs) + 1, 4.2), sharey=True)
+    width = max(2.6 * len(designs) + 1, 6.0)  # one design: still room for the title
+    fig, axes = plt.subplots(1, len(designs), figsize=(width, 4.2), sharey=True)
     axes = np.atleast_1d(axes)
     for ax, design in zip(axes, designs, strict=True):
         for i, method in enumerate(methods):
@@ -312,10 +378,21 @@ def _heldout_figure(df, cfg, out: Path):
             )
         ax.set_xticks(range(len(methods)), methods, rotation=40, ha="right", fontsize=7)
         ax.set_title(design, fontsize=9, pad=22)
-        ax.set_yscale("log")
         ax.grid(alpha=0.3, axis="y", which="both")
+    ok = df.loc[~df.failed, "rms_theta"].to_numpy(float)
+    ok = ok[np.isfinite(ok) & (ok > 0)]
+    if ok.size:  # plain-number ticks over the data (shared y), never 9.999x10^-1
+        from ipcjax.figures.ticks import log_axis
+
+        lo, hi = ok.min() / 1.1, ok.max() * 1.1
+        log_axis(axes[0], lo, hi, which="y")
+        axes[0].yaxis.set_major_formatter(_Positional())
+        axes[0].set_ylim(lo, hi)
     axes[0].set_ylabel("angle RMS (rad), rollouts that did not fail")
-    fig.suptitle(f"{cfg.controller}: held-out angle RMS by gain set (10 s rollouts)", fontsize=10)
+    fig.suptitle(
+        f"{cfg.controller}: held-out angle RMS by gain set ({_horizons(cfg)} rollouts)",
+        fontsize=10,
+    )
     fig.tight_layout()
     for ext in ("png", "pdf"):
         save_figure(fig, out / f"heldout.{ext}")

@@ -27,12 +27,28 @@ import pandas as pd
 
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.population import evaluate_points
 
 __all__ = ["critical_values", "summarize_critical", "boundary_curve"]
+
+
+# The narrowest relative bracket asked for: 40 halvings of a unit range, far above float64's
+# 2.2e-16, where a midpoint would round onto one end and the bracket stop shrinking.
+TOLERANCE_MIN = 1e-12
+
+
+def check_tolerance(tolerance) -> float:
+    """A relative bracket width in ``[1e-12, 1)``, else :class:`~ipcjax.errors.BadInput`."""
+    ok = isinstance(tolerance, int | float | np.floating) and not isinstance(tolerance, bool)
+    if not (ok and TOLERANCE_MIN <= tolerance < 1):
+        raise BadInput(
+            f"tolerance = {tolerance!r}: must be a relative width in [{TOLERANCE_MIN:g}, 1)"
+        )
+    return float(tolerance)
 
 
 def _base(base: SweepDesign | None, controller: str) -> SweepDesign:
@@ -56,7 +72,9 @@ def _bisect(fails_at, lo, hi, log, tolerance, active):
     iterations = 0
     while True:
         todo = active & (np.abs(hi - lo) > tolerance * np.maximum(np.abs(lo), np.abs(hi)))
-        if not todo.any():
+        # a bracket that straddles 0 on a linear range, or any that float64 cannot halve
+        # further, would never satisfy a relative width: the declared bisection limit ends it
+        if not todo.any() or iterations >= COUNTS["bisections"].maximum:
             return lo, hi, iterations
         mid = _mid(lo, hi, log)
         f = fails_at(mid, todo)
@@ -104,8 +122,12 @@ def critical_values(
     """
     if not (math.isfinite(low) and math.isfinite(high) and high > low):
         raise BadInput(f"range of {name}: [{low:g}, {high:g}] must be finite with high > low")
-    if not 0 < tolerance < 1:
-        raise BadInput(f"tolerance = {tolerance!r}: must be in (0, 1)")
+    tolerance = check_tolerance(tolerance)
+    grid = check_count("grid", grid)
+    if grid < 2:
+        raise BadInput(f"grid = {grid}: must be >= 2 (the start and the end of the walk)")
+    if seeds is not None:
+        seeds = check_count("seeds", seeds)
     if direction not in ("up", "down"):
         raise BadInput(f"direction = {direction!r}: must be up or down")
     log = space.info(name).log_scale if log is None else log  # declared with the name
@@ -207,6 +229,15 @@ def boundary_curve(
         One row per ray: ``angle``, the boundary point (``x.name``, ``y.name``), the
         bracket in unit-square distance (``t_lower``, ``t_upper``) and ``status``.
     """
+    rays = check_count("rays", rays)
+    grid = check_count("grid", grid)
+    if grid < 2:
+        raise BadInput(f"grid = {grid}: must be >= 2 (the safe point and the edge)")
+    tolerance = check_tolerance(tolerance)
+    if safe is not None:
+        for inp, v in zip((x, y), safe, strict=True):
+            if not (isinstance(v, int | float) and inp.low <= v <= inp.high):
+                raise BadInput(f"safe {inp.name} = {v!r}: must lie in [{inp.low:g}, {inp.high:g}]")
     spec = ControllerSpec.of(controller)
     design = _base(base, spec.name)
     sx = 0.0 if safe is None else _unit(x, safe[0])

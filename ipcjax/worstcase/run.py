@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.errors import BadInput
 from ipcjax.figures import save_figure
 from ipcjax.figures.worstcase import boundary_figure, search_figure
 from ipcjax.sensitivity.inputs import Input
@@ -18,7 +19,13 @@ from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.population import evaluate_points
 from ipcjax.worstcase.boundary import boundary_curve, critical_values, summarize_critical
 from ipcjax.worstcase.box import Box
-from ipcjax.worstcase.search import gradient_search, lookup, monte_carlo
+from ipcjax.worstcase.search import (
+    check_search,
+    check_seed,
+    gradient_search,
+    lookup,
+    monte_carlo,
+)
 
 __all__ = ["compare_searches", "write_worst_case", "run_boundary", "DEFAULT_RANGES"]
 
@@ -59,6 +66,10 @@ def compare_searches(
         time), and ``{(method, seed): SearchOutcome}``.
     """
     label = ControllerSpec.of(controller).label  # the name, and any option not its default
+    # every count is checked before the first search, not when its turn comes
+    lookup(kind)
+    starts, steps, grad_cost = check_search(starts, steps, grad_cost)
+    seeds = _search_seeds(seeds)
     rows, outcomes = [], {}
     for s in seeds:
         g = gradient_search(
@@ -117,6 +128,23 @@ def compare_searches(
     return pd.DataFrame(rows), outcomes
 
 
+def _search_seeds(seeds) -> list[int]:
+    """The search seeds, each a seed, at least one and no more than the ``seeds`` limit."""
+    from ipcjax.counts import check_count
+
+    if isinstance(seeds, int | np.integer) and not isinstance(seeds, bool):
+        raise BadInput(f"seeds = {seeds!r}: must be a sequence of seeds, e.g. range({seeds})")
+    try:
+        seeds = list(seeds)
+    except TypeError:
+        raise BadInput(f"seeds = {seeds!r}: must be a sequence of seeds, e.g. range(4)") from None
+    check_count("seeds", len(seeds), "number of search seeds")
+    seeds = [check_seed(s, "search seed") for s in seeds]
+    if len(set(seeds)) != len(seeds):
+        raise BadInput(f"seeds = {seeds}: each search seed may appear once")
+    return seeds
+
+
 def write_worst_case(controller, box, comparison, outcomes, kind, out: str | Path) -> Path:
     """``worst.csv`` (the worst confirmed points of every search), ``comparison.csv``,
     ``summary.json`` and ``search_seed<N>.png``."""
@@ -170,6 +198,13 @@ def run_boundary(
     curve along rays and a grid sweep to lay it on. Writes CSV and figures to ``out``."""
     import matplotlib.pyplot as plt
 
+    from ipcjax.counts import check_count
+
+    grid = check_count("grid", grid)  # the 2-D grid sweep is grid^2 rollouts
+    if y is not None:
+        rays = check_count("rays", rays)
+        if seeds is not None:
+            raise BadInput("seeds: a 2-D boundary runs one seed (base.first_seed); leave it out")
     if y is None:
         df = critical_values(
             controller,

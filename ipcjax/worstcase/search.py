@@ -37,6 +37,7 @@ import pandas as pd
 from scipy.stats import qmc
 
 from ipcjax.control.registry import ControllerSpec
+from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import declared, metric
 from ipcjax.sweep.design import SweepDesign
@@ -55,6 +56,8 @@ __all__ = [
     "gradient_search",
     "monte_carlo",
     "distinct",
+    "check_seed",
+    "check_search",
 ]
 
 
@@ -95,6 +98,43 @@ SEVERITIES = {
     ),
 }
 DISTINCT = 0.05  # points closer than this in every unit-cube coordinate are one point
+SEED_MAX = 2**32 - 1  # scipy's Latin hypercube and numpy's generators take seeds up to here
+
+
+def check_seed(value, label: str = "seed") -> int:
+    """``value`` as an int if it is a whole number in ``0 ... 2^32 - 1``, else
+    :class:`~ipcjax.errors.BadInput` naming it (``True`` and ``False`` are not seeds)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        if not (isinstance(value, float) and value.is_integer()):
+            raise BadInput(f"{label} = {value!r}: must be a whole number in 0 ... {SEED_MAX:,}")
+    if not 0 <= value <= SEED_MAX:
+        shown = f"{value:,}" if isinstance(value, int | np.integer) else f"{value:g}"
+        raise BadInput(f"{label} = {shown}: must be in 0 ... {SEED_MAX:,}")
+    return int(value)
+
+
+def _positive_finite(value, label: str) -> float:
+    ok = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
+    if not (ok and 0 < value < float("inf")):
+        raise BadInput(f"{label} = {value!r}: must be a number > 0, finite")
+    return float(value)
+
+
+def check_search(starts: int, steps: int, grad_cost: int) -> tuple[int, int, int]:
+    """The counts of a gradient search, each in its declared range, and the rollouts it
+    counts as, ``(steps + 1) x starts x grad_cost`` (the Monte Carlo baselines run as
+    many), within the ``budget`` limit: all from the counts alone, before any work."""
+    starts = check_count("starts", starts)
+    steps = check_count("steps", steps)
+    grad_cost = check_count("grad_cost", grad_cost)
+    total = (steps + 1) * starts * grad_cost
+    limit = COUNTS["budget"]
+    if total > limit.maximum:
+        raise BadInput(
+            f"(steps + 1) x starts x grad_cost = {steps + 1:,} x {starts:,} x {grad_cost:,} "
+            f"= {total:,} rollouts: must be <= {limit.maximum:,} ({limit.why})"
+        )
+    return starts, steps, grad_cost
 
 
 def severity_names() -> tuple[str, ...]:
@@ -247,6 +287,11 @@ def gradient_search(
         sharpness: ``surrogate.beta_theta`` of the soft maximum, unless ``base`` sets it.
     """
     lookup(kind)  # an unknown severity: the known ones listed
+    starts, steps, grad_cost = check_search(starts, steps, grad_cost)
+    seed = check_seed(seed)
+    keep = check_count("starts", keep, "keep")
+    learning_rate = _positive_finite(learning_rate, "learning_rate")
+    sharpness = _positive_finite(sharpness, "sharpness")
     spec = ControllerSpec.of(controller)
     box.check(spec)
     design = _design(base, spec.name, sharpness)
@@ -318,6 +363,11 @@ def monte_carlo(
     tries: every parameter at an extreme at once), Latin-hypercube points fill the rest of
     ``rollouts``; with fewer rollouts than corners, that many distinct corners at random.
     """
+    lookup(kind)
+    rollouts = check_count("budget", rollouts, "rollouts")
+    seed = check_seed(seed)
+    keep = check_count("budget", keep, "keep")
+    sharpness = _positive_finite(sharpness, "sharpness")
     d = len(box.dims)
     u = qmc.LatinHypercube(d=d, seed=seed).random(rollouts)
     if not corners_first:
