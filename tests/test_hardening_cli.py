@@ -4,6 +4,7 @@ paths checked before any work. Each probe is what a new user typed."""
 
 import textwrap
 import uuid
+from pathlib import Path
 
 import jax
 import pytest
@@ -314,3 +315,46 @@ def test_a_shock_covers_exactly_the_samples_its_decimal_edges_say(onset, duratio
     on = shock_force(jnp.asarray(1.0, dtype), onset, duration, k.astype(dtype) * dt, dt)
     inside = [int(i) for i in jnp.flatnonzero(on)]
     assert inside == list(range(round(onset * 1000), round((onset + duration) * 1000)))
+
+
+# --- the second probe of every command (issue 36, "try every command again") --------------
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_plot_into_a_folder_that_refuses_files_is_refused_before_the_rollout(tmp_path):
+    # os.access says /proc is writable for root; creating a file there still fails
+    result = cli_here("simulate", "--T", "0.01", "--plot", "/proc/x.png", cwd=tmp_path)
+    one_line_exit_2(result, "--plot /proc/x.png: cannot write into folder '/proc'")
+    assert result.stdout == ""  # refused before the rollout, not after it
+
+
+def test_a_figure_that_cannot_be_written_names_the_user_s_file(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from ipcjax.figures import save_figure
+
+    def refuse(self, fname, **kwargs):
+        raise PermissionError(13, "Permission denied", str(fname))
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", refuse)
+    with pytest.raises(PermissionError) as info:
+        save_figure(matplotlib.figure.Figure(), tmp_path / "a.png")
+    assert info.value.filename == str(tmp_path / "a.png")  # not its temporary ".a.png.tmp"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_empty_design_file_is_refused_not_run_with_every_default(tmp_path):
+    (tmp_path / "empty.toml").write_text("")
+    result = cli_here("sweep", "empty.toml", cwd=tmp_path)
+    one_line_exit_2(result, "config 'empty.toml': empty")
+    assert not (tmp_path / "results").exists()
+
+
+def test_a_range_with_a_negative_low_end_reaches_the_boundary_command(tmp_path):
+    # argparse would read "-0.3:-0.1" as an option and say "expected one argument"
+    result = cli_here(
+        "boundary", "--controller", "hsmc", "--param", "theta0", "--range", "-0.3:-0.1",
+        "--T", "0.01", cwd=tmp_path,
+    )  # fmt: skip
+    line = one_line_exit_2(result, "start = -0.1 is the up end of the range")
+    assert "nominal value -0.05" in line and "--direction down" in line

@@ -10,6 +10,7 @@ saying so, exit status 1, and the traceback in a log file for the report. An int
 from __future__ import annotations
 
 import os
+import re
 import sys
 
 from ipcjax.cli._common import Parser, file_error
@@ -90,6 +91,18 @@ def main(argv=None) -> int:
         return report_and_exit(exc, "ipcjax")
 
 
+def _negative_ranges(argv: list) -> list:
+    """``--range -1:1`` as ``--range=-1:1``: argparse reads a value that starts with ``-``
+    and is not a plain number as the next option, and would say "expected one argument"."""
+    out = []
+    for token in argv:
+        if out and out[-1] in ("--range", "--range2") and re.match(r"-[\d.]", str(token)):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def _run(argv) -> int:
     """Parse and run one command; bad input and our own bugs become one line each."""
     import matplotlib
@@ -105,7 +118,7 @@ def _run(argv) -> int:
         print(f"ipcjax: error: {exc}", file=sys.stderr)
         return 2
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_negative_ranges(argv))
     if args.command is None:  # a bare `ipcjax`: what can I type?
         parser.print_help(sys.stderr)
         return 2

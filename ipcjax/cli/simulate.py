@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -141,8 +140,14 @@ def run(args) -> int:
             raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} does not exist")
         if Path(args.plot).is_dir():
             raise BadInput(f"--plot {args.plot}: is a folder; give a file name, e.g. response.png")
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise BadInput(f"--plot {args.plot}: folder {str(folder)!r} is not writable")
+        probe = folder / f".{Path(args.plot).name}.tmp"  # the name save_figure writes first
+        try:  # os.access says yes where a write still fails (/proc, a read-only mount)
+            probe.touch()
+            probe.unlink()
+        except OSError as e:
+            raise BadInput(
+                f"--plot {args.plot}: cannot write into folder {str(folder)!r} ({e.strerror})"
+            ) from None
         from matplotlib.figure import Figure
 
         kinds = Figure().canvas.get_supported_filetypes()

@@ -17,7 +17,10 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     try:
         fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
         os.replace(tmp, path)
-    except BaseException:  # an interrupt or a folder in the way: no temporary file left
+    except OSError as e:  # no temporary file left, and the message names the user's file
+        tmp.unlink(missing_ok=True)
+        raise type(e)(e.errno, e.strerror, str(path)) from None
+    except BaseException:  # an interrupt: no temporary file left
         tmp.unlink(missing_ok=True)
         raise
     return path

@@ -515,4 +515,10 @@ def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
 def load_design(path: str | Path) -> SweepDesign:
     """Read and check a TOML design file."""
     path = Path(path)
-    return design_from_dict(read_toml(path, f"config {str(path)!r}"), path.parent)
+    raw = read_toml(path, f"config {str(path)!r}")
+    if not raw:  # every key has a default, but an empty file is a mistake, not a design
+        raise BadInput(
+            f"config {str(path)!r}: empty; a design names its controllers or axes "
+            "(examples/mass_sweep.toml is one)"
+        )
+    return design_from_dict(raw, path.parent)

@@ -134,13 +134,24 @@ def critical_values(
     Input(name, low, high, log=log)  # checks that a log range has low > 0
     spec = ControllerSpec.of(controller)
     design = _base(base, spec.name)
+    nominal = None
     if start is None:
-        start = float(np.clip(space.info(name, spec).default, low, high))
+        nominal = float(space.info(name, spec).default)
+        start = float(np.clip(nominal, low, high))
     if not low <= start <= high:
         raise BadInput(f"start = {start:g}: must lie in [{low:g}, {high:g}]")
     end = high if direction == "up" else low
     if end == start:
-        raise BadInput(f"start = {start:g} is the {direction} end of the range: nothing to walk")
+        where = (  # the walk starts at the nominal value: say so where the range missed it
+            f" (the walk starts at {name}'s nominal value {nominal:g}, clipped to the range; "
+            f"walk the other way, --direction {'down' if direction == 'up' else 'up'}, or "
+            "give a range that holds the nominal value)"
+            if nominal is not None and nominal != start
+            else ""
+        )
+        raise BadInput(
+            f"start = {start:g} is the {direction} end of the range: nothing to walk{where}"
+        )
     n_seeds = (seeds or design.seeds) if spec.uses_key else 1
     seed_ids = design.first_seed + np.arange(n_seeds)
     values = np.geomspace(start, end, grid) if log else np.linspace(start, end, grid)
