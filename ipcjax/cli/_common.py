@@ -18,6 +18,8 @@ __all__ = [
     "name_value",
     "add_set_option",
     "add_implausible_option",
+    "add_setting_flags",
+    "setting_of",
     "file_error",
     "first_paragraph",
     "MAX_SEED",
@@ -176,3 +178,56 @@ def add_implausible_option(p) -> None:
         help="accept values outside a parameter's plausible range (`ipcjax params` lists "
         "both ranges), e.g. a mass scale of 1000",
     )
+
+
+def add_setting_flags(p) -> None:
+    """``--integrator``, ``--substeps``, ``--disturbance-channel``, ``--known-plant``: how
+    each rollout is integrated and what its controller knows, with the same names in every
+    command (a file's keys: ``integrator``, ``substeps``, ``disturbance_channel``,
+    ``controller_knows_plant``). Not given, they are None: the file's value, else the
+    default (rk4, 1, force, off)."""
+    from ipcjax.model.integrate import INTEGRATORS
+    from ipcjax.sim.params import CHANNELS
+
+    p.add_argument(
+        "--integrator",
+        choices=INTEGRATORS,
+        default=None,
+        help="plant integrator over each sample (SPEC §2; euler for comparison only; default rk4)",
+    )
+    p.add_argument(
+        "--substeps",
+        type=count("substeps"),
+        default=None,
+        help="integration steps per control sample (default 1)",
+    )
+    p.add_argument(
+        "--disturbance-channel",
+        choices=CHANNELS,
+        default=None,
+        help="force: d acts on the cart like u (SPEC §1, the default); cart: eq. (3) as printed",
+    )
+    p.add_argument(
+        "--known-plant",
+        action="store_true",
+        default=None,
+        help="give the controller the true plant parameters",
+    )
+
+
+_SETTING_FLAGS = {
+    "integrator": "integrator",
+    "substeps": "substeps",
+    "disturbance_channel": "disturbance_channel",
+    "known_plant": "controller_knows_plant",
+}
+
+
+def setting_of(args) -> dict:
+    """The setting flags given on the command line, by their file keys (and
+    :func:`ipcjax.build` keywords)."""
+    return {
+        key: getattr(args, dest)
+        for dest, key in _SETTING_FLAGS.items()
+        if getattr(args, dest, None) is not None
+    }

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import json
 
-from ipcjax.cli._common import add_implausible_option, count, number, seed
+from ipcjax.cli._common import (
+    add_implausible_option,
+    add_setting_flags,
+    count,
+    number,
+    seed,
+    setting_of,
+)
 
 __all__ = ["add_parser"]
 
@@ -66,6 +73,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_implausible_option(p)
+    add_setting_flags(p)  # override the model file's integrator, substeps ...
     p.set_defaults(func=run)
 
 
@@ -119,11 +127,15 @@ def _text(result: dict) -> str:
 
 
 def run(args) -> int:
+    import dataclasses
     import time
 
     from ipcjax.reliability import analyse, load_model
 
     model = load_model(args.config)
+    setting = setting_of(args)
+    if setting:  # the flags win over the file's keys, as a flag does everywhere
+        model = dataclasses.replace(model, design=dataclasses.replace(model.design, **setting))
     options = _options(args)
     start = time.perf_counter()
     estimate = analyse(model, args.method, elm_seeds=args.elm_seeds, **options)

@@ -7,7 +7,14 @@ import math
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import add_set_option, count, number, path_text, seed
+from ipcjax.cli._common import (
+    add_set_option,
+    add_setting_flags,
+    number,
+    path_text,
+    seed,
+    setting_of,
+)
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.cli._options import flag as flag_of
 from ipcjax.errors import BadInput
@@ -32,9 +39,7 @@ SHORTCUTS = {
 def add_parser(sub) -> None:
     from ipcjax import space
     from ipcjax.control.registry import registered
-    from ipcjax.model.integrate import INTEGRATORS
     from ipcjax.model.scenarios import SCENARIOS
-    from ipcjax.sim.params import CHANNELS
 
     p = sub.add_parser(
         "simulate",
@@ -74,24 +79,7 @@ def add_parser(sub) -> None:
         "--dt", type=number, default=None, help="sample time, s (default 0.001; = --set dt=)"
     )
     p.add_argument("--T", type=number, default=10.0, help="horizon, s")
-    p.add_argument(
-        "--integrator",
-        choices=INTEGRATORS,
-        default="rk4",
-        help="plant integrator over each sample (SPEC §2; euler for comparison only)",
-    )
-    p.add_argument(
-        "--substeps", type=count("substeps"), default=1, help="integration steps per control sample"
-    )
-    p.add_argument(
-        "--disturbance-channel",
-        choices=CHANNELS,
-        default="force",
-        help="force: d acts on the cart like u (SPEC §1); cart: eq. (3) as printed",
-    )
-    p.add_argument(
-        "--known-plant", action="store_true", help="give the controller the true plant parameters"
-    )
+    add_setting_flags(p)
     p.add_argument("--float32", action="store_true", help="run in float32")
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     p.add_argument(
@@ -162,12 +150,9 @@ def run(args) -> int:
         args.scenario,
         T=args.T,
         dt=args.dt,
-        integrator=args.integrator,
-        substeps=args.substeps,
-        disturbance_channel=args.disturbance_channel,
-        controller_knows_plant=args.known_plant,
         dtype="float32" if args.float32 else "float64",
         record=args.plot is not None,
+        **setting_of(args),
     )
     params = space.update(params, values, labels)
     check_initial_state(params, labels)

@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ipcjax.cli._common import count, number, path_text
+from ipcjax.cli._common import add_setting_flags, count, number, path_text, setting_of
 from ipcjax.cli._options import add_option_flags, controller_spec, given_options
 from ipcjax.errors import BadInput
 
@@ -66,6 +66,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no per-iteration lines")
     add_option_flags(p)  # the tuned structure's static options, from the declarations
+    add_setting_flags(p)  # integrator, substeps ...: the training and held-out designs'
     p.set_defaults(func=run)
 
 
@@ -74,7 +75,7 @@ def run(args) -> int:
 
     from ipcjax.gainsfile import gain_name, read_gains
     from ipcjax.interrupt import Interrupted, on_lost_signal
-    from ipcjax.tuning.config import default_config, load_config
+    from ipcjax.tuning.config import default_config, load_config, with_setting
     from ipcjax.tuning.run import run_tuning
 
     if args.config:
@@ -97,7 +98,7 @@ def run(args) -> int:
         chosen = {k: (v,) for k, v in spec.options if k in typed}
         changes["train"] = dataclasses.replace(cfg.train, options={**cfg.train.options, **chosen})
     try:
-        cfg = dataclasses.replace(cfg, **changes)
+        cfg = with_setting(dataclasses.replace(cfg, **changes), setting_of(args))
     except BadInput as exc:  # name the flag the user typed, not the config field
         text = str(exc)
         for key in changes:

@@ -5,7 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ipcjax.cli._common import LazyChoices, add_implausible_option, count, number, path_text
+from ipcjax.cli._common import (
+    LazyChoices,
+    add_implausible_option,
+    add_setting_flags,
+    count,
+    number,
+    path_text,
+    setting_of,
+)
 from ipcjax.cli._options import add_option_flags, controller_spec
 from ipcjax.errors import BadInput
 
@@ -39,6 +47,7 @@ def _common(p):
     p.add_argument("--out", type=path_text, default=None, help="output folder")
     add_implausible_option(p)
     add_option_flags(p)  # the controller's own static options, from its declaration
+    add_setting_flags(p)  # integrator, substeps, disturbance channel, --known-plant
 
 
 def _severity_names() -> tuple[str, ...]:
@@ -134,7 +143,9 @@ def add_parsers(sub) -> None:
     b.set_defaults(func=run_boundary)
 
 
-def _base(args):
+def _base(args, setting: dict | None = None):
+    """The rollouts' setting: the command's scenario and horizon, a box file's setting
+    keys, and the setting flags over them."""
     import math
 
     from ipcjax.sweep.design import SweepDesign
@@ -145,6 +156,7 @@ def _base(args):
         scenario=args.scenario,
         T=args.T,
         seeds=1,  # the ELM seed of a search is first_seed; a boundary passes its own seeds
+        **{**(setting or {}), **setting_of(args)},
     )
 
 
@@ -156,7 +168,7 @@ def run_worst_case(args) -> int:
 
     check_search(args.starts, args.steps, args.grad_cost)  # the budget, before anything
     box = load_box(args.box)
-    base = _base(args)
+    base = _base(args, box.setting)
     spec = controller_spec(args)
     box.check(spec, base)  # at its corners: before any work
     out = Path(args.out or Path("results") / "worst_case" / args.controller)

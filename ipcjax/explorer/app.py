@@ -97,6 +97,8 @@ class Explorer:
             (None: at once).
         strip_delay: the same for the strip (None: at once).
         gains_file: where the button writes the gains.
+        **setting: ``integrator``, ``substeps``, ``disturbance_channel``,
+            ``controller_knows_plant`` (:class:`~ipcjax.explorer.session.Session`).
     """
 
     def __init__(
@@ -113,9 +115,12 @@ class Explorer:
         delay: float | None = 0.15,
         strip_delay: float | None = 0.6,
         gains_file: str | Path = "explore_gains.json",
+        **setting,
     ):
         self._params = params
-        self.session = Session(controller, scenario, T=T, dt=dt, seed=seed, axis=axis, seeds=seeds)
+        self.session = Session(
+            controller, scenario, T=T, dt=dt, seed=seed, axis=axis, seeds=seeds, **setting
+        )
         self._response_soon = Debounced(self._update_response, delay)
         self._strip_soon = Debounced(self._update_strip, strip_delay)
         self.response = self.strip = None  # the last Response and Strip computed

@@ -34,7 +34,7 @@ from ipcjax.errors import BadInput
 from ipcjax.explorer.controls import slider_range
 from ipcjax.sim.loop import RolloutResult
 from ipcjax.sim.params import check_seed
-from ipcjax.sweep.design import SweepDesign
+from ipcjax.sweep.design import SETTING_KEYS, SweepDesign
 from ipcjax.sweep.population import evaluate_points, local_devices
 from ipcjax.sweep.stats import summarize
 from ipcjax.uncertain import Uncertain
@@ -89,6 +89,9 @@ class Session:
             or a name (its default slider range, 9 values; default :data:`DEFAULT_AXIS`).
         seeds: ELM seeds per axis value in the strip (``0 .. seeds - 1``); 1 for a
             controller that draws no random features (its rollouts do not depend on it).
+        **setting: ``integrator``, ``substeps``, ``disturbance_channel``,
+            ``controller_knows_plant``, as :func:`ipcjax.build` takes them (the response
+            and the strip both).
     """
 
     def __init__(
@@ -101,11 +104,19 @@ class Session:
         seed: int = 0,
         axis: Uncertain | None = None,
         seeds: int = 4,
+        **setting,
     ):
         self.spec = ControllerSpec.of(controller)
         axis = DEFAULT_AXIS if axis is None else axis
-        # Validates the scenario, T and dt once, here, with their one-line messages.
-        self.config, self.base = build(self.spec, scenario, T=T, dt=dt, record=True)
+        unknown = sorted(set(setting) - set(SETTING_KEYS))
+        if unknown:
+            raise BadInput(
+                f"explore: unknown keyword {unknown[0]!r}: allowed besides T, dt, seed, axis "
+                f"and seeds are {', '.join(SETTING_KEYS)}"
+            )
+        self.setting = setting
+        # Validates the scenario, T, dt and the setting once, here, with one-line messages.
+        self.config, self.base = build(self.spec, scenario, T=T, dt=dt, record=True, **setting)
         if isinstance(axis, str):  # a name: its slider's range, 9 values
             value = float(space.get(self.base, axis))
             axis = dataclasses.replace(slider_range(axis, value, self.spec), num=9)
@@ -146,11 +157,14 @@ class Session:
             seed=self.seed,
             axis=self.axis,
             seeds=self._seeds_asked,
+            **self.setting,
         )
 
     def params(self, values: Mapping[str, float]):
         """The rollout's parameters with ``values`` set (checked: one line per bad value)."""
-        return build(self.spec, self.scenario, T=self.T, dt=self.dt, values=_floats(values))[1]
+        return build(
+            self.spec, self.scenario, T=self.T, dt=self.dt, values=_floats(values), **self.setting
+        )[1]
 
     def response(self, values: Mapping[str, float], seed: int | None = None) -> Response:
         """The recorded rollout with ``values`` (the numbers ``ipcjax.simulate(controller,
@@ -177,6 +191,7 @@ class Session:
             dt=self.dt,
             seeds=self.seeds,
             values=fixed,
+            **self.setting,
         )
         with _compiles.counting() as c:
             start = time.perf_counter()

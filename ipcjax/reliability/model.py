@@ -2,7 +2,8 @@
 the limit state whose negative side is failure.
 
 A model file (TOML) has the keys of a sweep design for one controller (``controller``,
-``scenario``, ``T``, ``dt``, ``[set]``, ``[options]``, ``gains``, ``plugins``, ``dtype``),
+``scenario``, ``T``, ``dt``, ``[set]``, ``[options]``, ``gains``, ``plugins``, ``dtype``,
+``integrator``, ``substeps``, ``disturbance_channel``, ``controller_knows_plant``),
 the ELM ``seed`` (the limit state is a deterministic function of the inputs, so one seed
 is fixed; run another seed as another model), the ``limit`` and one ``[inputs.NAME]``
 table per random input, each a distribution of :class:`~ipcjax.uncertain.Uncertain`::
@@ -56,7 +57,7 @@ from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.params import check_seed
-from ipcjax.sweep.design import SweepDesign, design_from_dict, flatten_tables
+from ipcjax.sweep.design import SETTING_KEYS, SweepDesign, design_from_dict, flatten_tables
 from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
 __all__ = [
@@ -411,6 +412,7 @@ _MODEL_KEYS = {
     "inputs",
     "correlation",
     "allow_implausible",
+    *SETTING_KEYS,
 }
 
 

@@ -34,7 +34,7 @@ from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
-from ipcjax.sim.params import MAX_SEED, n_steps_for
+from ipcjax.sim.params import MAX_SEED, SimConfig, n_steps_for
 from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
 __all__ = [
@@ -136,6 +136,10 @@ class SweepDesign:
         allow_implausible: accept values outside a name's plausible range (``ipcjax
             params`` lists them; a mass scale of 10^4 is refused unless this is on), as
             long as they are inside its allowed range.
+        integrator, substeps, disturbance_channel, controller_knows_plant: how every
+            rollout is integrated and what its controller is told, as the keywords of
+            :func:`ipcjax.build` and the flags of ``ipcjax simulate`` (SPEC §1-2;
+            :class:`~ipcjax.sim.params.SimConfig`).
     """
 
     axes: tuple[Axis, ...] = ()
@@ -154,10 +158,14 @@ class SweepDesign:
     dtype: str = "float64"
     surrogates: bool = False
     allow_implausible: bool = False
+    integrator: str = "rk4"
+    substeps: int = 1
+    disturbance_channel: str = "force"
+    controller_knows_plant: bool = False
 
     def __post_init__(self):
         check_kind(self.kind)  # first: the checks below depend on it
-        for key in ("surrogates", "allow_implausible"):
+        for key in ("surrogates", "allow_implausible", "controller_knows_plant"):
             if not isinstance(getattr(self, key), bool):
                 raise BadInput(f"{key} = {getattr(self, key)!r}: must be true or false")
         for name in ("axes", "controllers"):
@@ -275,6 +283,7 @@ class SweepDesign:
         for spec in self.structures():
             for n in names + list(self.values):
                 space.info(n, spec)  # raises if this controller has no such name
+            self.sim_config(spec)  # integrator, substeps (and their work), channel, dtype
         check_count("rollouts", self.n_rollouts())  # from the counts, before any row exists
 
     @property
@@ -341,6 +350,27 @@ class SweepDesign:
                 out.append(ControllerSpec(name, **dict(combo)))
         return out
 
+    def sim_config(
+        self, spec: ControllerSpec, *, surrogates: bool | None = None, checkpoint: bool = False
+    ) -> SimConfig:
+        """The static structure of this design's rollouts of ``spec``: horizon, ``dtype``,
+        integrator, substeps, disturbance channel, what the controller knows, the surrogate
+        metrics if the design asks (or ``surrogates``: the gradient modes always do), and
+        ``checkpoint`` per sample for reverse-mode gradients. Every analysis that builds
+        rollouts of a design takes its structure from here, so a float32 design is
+        float32 everywhere and an Euler design is Euler everywhere."""
+        return SimConfig(
+            controller=spec,
+            n_steps=self.n_steps,
+            integrator=self.integrator,
+            substeps=self.substeps,
+            disturbance_channel=self.disturbance_channel,
+            controller_knows_plant=self.controller_knows_plant,
+            dtype=self.dtype,
+            surrogates=self.surrogates if surrogates is None else surrogates,
+            checkpoint=checkpoint,
+        )
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["axes"] = [a.as_dict() for a in self.axes]
@@ -394,6 +424,10 @@ def sobol_warning(design: SweepDesign) -> str | None:
     return None
 
 
+# How a rollout is integrated and what its controller knows: the same names as the keywords
+# of ipcjax.build, in every file that describes rollouts (designs, models, tuning files).
+SETTING_KEYS = ("integrator", "substeps", "disturbance_channel", "controller_knows_plant")
+
 _TOP_KEYS = {
     "design",
     "controllers",
@@ -412,6 +446,7 @@ _TOP_KEYS = {
     "dtype",
     "surrogates",
     "allow_implausible",
+    *SETTING_KEYS,
 }
 _AXIS_KEYS = set(TABLE_KEYS)
 

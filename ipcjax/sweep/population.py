@@ -191,17 +191,8 @@ def sim_config(
     surrogates: bool | None = None,
     checkpoint: bool = False,
 ) -> SimConfig:
-    """The static structure of ``design``'s rollouts of ``spec``: horizon, ``dtype``, the
-    surrogate metrics if the design asks (or ``surrogates``: the gradient modes always do),
-    ``checkpoint`` per sample for reverse-mode gradients. Every caller that builds rollouts
-    of a design takes its structure from here, so a float32 design is float32 everywhere."""
-    return SimConfig(
-        controller=spec,
-        n_steps=design.n_steps,
-        dtype=design.dtype,
-        surrogates=design.surrogates if surrogates is None else surrogates,
-        checkpoint=checkpoint,
-    )
+    """:meth:`SweepDesign.sim_config`: the static structure of ``design``'s rollouts."""
+    return design.sim_config(spec, surrogates=surrogates, checkpoint=checkpoint)
 
 
 def row_keys(rows: pd.DataFrame) -> jax.Array:

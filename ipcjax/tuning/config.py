@@ -27,7 +27,13 @@ from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, read_gains
 from ipcjax.model.scenarios import SCENARIOS
-from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict, flatten_tables
+from ipcjax.sweep.design import (
+    SETTING_KEYS,
+    Axis,
+    SweepDesign,
+    design_from_dict,
+    flatten_tables,
+)
 from ipcjax.tuning.objective import OBJECTIVES, Weights
 from ipcjax.tuning.parametrize import Bound
 from ipcjax.uncertain import from_table, is_number
@@ -185,7 +191,21 @@ def default_config(controller: str, **overrides) -> TuneConfig:
     return TuneConfig(controller=controller, **kw)
 
 
+def with_setting(cfg: TuneConfig, setting: dict, where: str = "") -> TuneConfig:
+    """``cfg`` with the setting keys (``integrator``, ``substeps``, ``disturbance_channel``,
+    ``controller_knows_plant``) in its training design and every held-out design: the
+    gains are tuned and judged on the same rollouts."""
+    if not setting:
+        return cfg
+    return dataclasses.replace(
+        cfg,
+        train=dataclasses.replace(cfg.train, **setting),
+        heldout={k: dataclasses.replace(d, **setting) for k, d in cfg.heldout.items()},
+    )
+
+
 _KEYS = {
+    *SETTING_KEYS,
     "controller",
     "free",
     "bounds",
@@ -209,7 +229,9 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
 
     ``[train]`` and each ``[heldout.NAME]`` are sweep designs (the keys of
     ``ipcjax sweep`` files); ``start = "FILE.json"`` is a gains file; ``[bounds]`` maps a
-    gain to ``[low, high]``; ``[weights]`` sets the cost's weights.
+    gain to ``[low, high]``; ``[weights]`` sets the cost's weights. ``integrator``,
+    ``substeps``, ``disturbance_channel`` and ``controller_knows_plant`` at the top apply to
+    the training and every held-out design (:func:`with_setting`).
     """
     path = Path(path)
     raw = read_toml(path, f"config {str(path)!r}")
@@ -246,6 +268,16 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
         kw["start"] = read_gains(base / raw["start"], controller=name)[1]
     if "weights" in raw:
         kw["weights"] = _weights(raw["weights"])
+    setting = {k: raw[k] for k in SETTING_KEYS if k in raw}
+    for where, table in [("train", raw.get("train"))] + [
+        (f"heldout.{k}", v) for k, v in (raw.get("heldout") or {}).items()
+    ]:
+        both = sorted(set(setting) & set(table if isinstance(table, dict) else ()))
+        if both:
+            raise BadInput(
+                f"config {str(path)!r}: {both[0]} is set at the top (for every design) and "
+                f"in [{where}]: set it once"
+            )
     for key in (
         "objective",
         "cvar_level",
@@ -257,7 +289,7 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
     ):
         if key in raw:
             kw[key] = raw[key]
-    return default_config(name, **kw)
+    return with_setting(default_config(name, **kw), setting)
 
 
 def _weights(raw) -> Weights:

@@ -29,7 +29,7 @@ from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
-from ipcjax.sweep.design import flatten_tables
+from ipcjax.sweep.design import SETTING_KEYS, flatten_tables
 from ipcjax.uncertain import Uncertain, from_table
 
 __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
@@ -38,12 +38,18 @@ __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
 @dataclasses.dataclass(frozen=True)
 class Box:
     """Named dimensions (:class:`~ipcjax.uncertain.Uncertain` ranges); the unit cube
-    ``[0, 1]^d`` maps onto them."""
+    ``[0, 1]^d`` maps onto them. ``setting`` holds a box file's ``integrator``,
+    ``substeps``, ``disturbance_channel`` and ``controller_knows_plant`` (the searched
+    rollouts' structure; the command line's flags win over it)."""
 
     dims: tuple[Uncertain, ...]
+    setting: dict = dataclasses.field(default_factory=dict, hash=False)
 
     def __post_init__(self):
         object.__setattr__(self, "dims", tuple(self.dims))
+        unknown = sorted(set(self.setting) - set(SETTING_KEYS))
+        if unknown:
+            raise BadInput(f"box: {unknown[0]!r} is not a setting ({', '.join(SETTING_KEYS)})")
         if not self.dims:
             raise BadInput("box: name at least one parameter with low and high")
         for d in self.dims:
@@ -141,7 +147,8 @@ def load_box(path: str | Path) -> Box:
     raw = read_toml(path, where)
     if "plugins" in raw:  # a box names parameters, a plugin's gains among them
         plugins.load_all(raw.pop("plugins"), beside=path.parent)
-    return box_from_dict(raw, where)
+    setting = {k: raw.pop(k) for k in SETTING_KEYS if k in raw}
+    return dataclasses.replace(box_from_dict(raw, where), setting=setting)
 
 
 # The paper's uncertainty set, widened as users ask: masses x0.25-x4 (the paper: up to
