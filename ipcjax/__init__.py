@@ -107,6 +107,10 @@ def __getattr__(name: str):
         from ipcjax.explorer import explore
 
         return explore
+    if name == "register_design_kind":  # the sweep machinery, on first use as well
+        from ipcjax.sweep.design import register_design_kind
+
+        return register_design_kind
     raise AttributeError(f"module 'ipcjax' has no attribute {name!r}")
 
 
@@ -138,6 +142,7 @@ __all__ = [
     "jit_rollout",
     "metric_names",
     "register",
+    "register_design_kind",
     "register_metric",
     "register_scenario",
     "registered",

@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 from ipcjax._pytree import param_specs
+from ipcjax._toml import check_keys
 from ipcjax.control.registry import entry
 from ipcjax.errors import BadInput
 
@@ -77,12 +78,7 @@ def read_gains(path: str | Path, controller: str | None = None) -> tuple[str, di
         raise BadInput(f"{where}malformed JSON: {exc}") from None
     if not isinstance(raw, dict) or not isinstance(raw.get("gains"), dict):
         raise BadInput(f'{where}must be an object with "controller" and a "gains" object')
-    unknown = sorted(set(raw) - _TOP_KEYS)
-    if unknown:  # a typo ("gain", "controler") would otherwise be dropped without a word
-        raise BadInput(
-            f"{where}unknown key {unknown[0]!r}: a gains file holds "
-            f"{', '.join(repr(k) for k in sorted(_TOP_KEYS))}"
-        )
+    check_keys(raw, _TOP_KEYS, where.rstrip(": "))
     name = raw.get("controller")
     if not isinstance(name, str):
         raise BadInput(f'{where}"controller" must name a controller')

@@ -41,6 +41,7 @@ import numpy as np
 from scipy import special, stats
 
 from ipcjax import space
+from ipcjax._toml import check_keys
 from ipcjax.errors import BadInput
 
 __all__ = ["Uncertain", "DISTRIBUTIONS", "TABLE_KEYS", "from_table", "is_number"]
@@ -321,12 +322,7 @@ def from_table(
     those this file allows)."""
     if not isinstance(table, dict):
         raise BadInput(f"{where} {name} = {table!r}: must be a table")
-    bad = set(table) - set(keys)
-    if bad:
-        raise BadInput(
-            f"{where} {name}: unknown key {sorted(bad)[0]!r}: allowed keys are "
-            f"{', '.join(sorted(keys))}"
-        )
+    check_keys(table, keys, f"{where} {name}")
     kw = dict(table)
     if "values" in kw:
         if not isinstance(kw["values"], list):

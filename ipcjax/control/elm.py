@@ -34,8 +34,7 @@ class ElmLanes(ElmState):
     rules. JAX's would move the lanes to the front wherever a node array meets a per-lane
     scalar, so XLA read every node array strided; with the lanes innermost, each of the
     ``N`` nodes is a contiguous vector over the lanes, at full vector width in either
-    precision (float32 ELM-HNFTSM 39.7 -> 55.1 M steps/s with 512-bit vectors,
-    docs/performance.md, "Ninth round").
+    precision (docs/performance.md measures it).
     Forward only: these rules have no reverse mode (the lane blocks are not
     differentiated; gradients go through the rollout layout).
     """
@@ -81,8 +80,8 @@ def estimate(state: ElmState, H: jax.Array) -> jax.Array:
     """Network output ``H . beta_hat`` (eq. 36).
 
     A reduction, not :func:`~ipcjax._ordered.ordered_sum`: a chain of adds read the ``N``
-    columns of a node-innermost lane block one by one (strided); the reduction made
-    ELM-HNFTSM 8-15 % faster in one-device A/Bs (docs/performance.md). Its order may
+    columns of a node-innermost lane block one by one (strided), and the reduction is
+    faster (docs/performance.md). Its order may
     depend on the array's shape, but every sweep and batch runs the platform's one lane
     width (:data:`ipcjax.sim.batch.LANES`), so a rollout's numbers still do not depend on
     the chunk it runs in. The scalar program of one rollout (``ipcjax.simulate``) reduces

@@ -32,6 +32,7 @@ from ipcjax.control.registry import ControllerSpec
 from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.explorer.controls import slider_range
+from ipcjax.sim.batch import lanes_for
 from ipcjax.sim.loop import RolloutResult
 from ipcjax.sim.params import check_seed
 from ipcjax.sweep.design import SETTING_KEYS, SweepDesign
@@ -141,9 +142,9 @@ class Session:
                 "seed": np.tile(np.arange(self.seeds), grid.size),
             }
         )
-        # One lane block per device holds the whole strip: no padding beyond a device's
-        # share, and one program for every update.
-        self.lanes = -(-len(self.points) // len(local_devices(None)))
+        # The one rule of a batch evaluated on its own: the strip's numbers do not depend
+        # on the number of devices, and one program serves every update.
+        self.lanes = lanes_for(len(self.points), local_devices(None)[0].platform)
 
     def replace(self, *, controller=None, scenario: str | None = None) -> Session:
         """The same horizon, grid and seeds with another controller or scenario. Another

@@ -31,18 +31,11 @@ import pandas as pd
 from ipcjax import space
 from ipcjax.errors import BadInput
 from ipcjax.reliability.model import Limit, ReliabilityModel, mixing_matrix
+from ipcjax.sim.batch import lanes_for
 from ipcjax.sim.params import SimConfig
-from ipcjax.sweep.population import (
-    base_params,
-    evaluate_points,
-    metrics_of,
-    sim_config,
-    sweep_lanes,
-)
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sim_config
 
 __all__ = ["LimitState", "FunctionLimitState", "PendulumLimitState"]
-
-_NARROW = 128  # lanes of a block for small batches
 
 
 class LimitState:
@@ -204,15 +197,13 @@ class PendulumLimitState(LimitState):
         return g, (g < 0) | m["failed"]
 
     def _lanes(self, n: int) -> int:
-        """The given lane width, or the platform's for batches of at least two of its
-        blocks, else 128: a subset level's chain steps (a few hundred points) would
-        otherwise run mostly padding (17.6 s instead of 41.6 s for HNTSM's 7 549 rollouts
-        in docs/reliability.md). The choice depends on the batch alone, never on the
-        number of devices, so a seed gives the same numbers on any of them."""
+        """The given lane width, or :func:`ipcjax.sim.batch.lanes_for` the batch: a subset
+        level's chain steps (a few hundred points) would otherwise run mostly padding
+        (docs/reliability.md). It never depends on the number of devices, so a seed gives
+        the same numbers on any of them."""
         if self.lanes is not None:
             return self.lanes
-        wide = sweep_lanes(jax.local_devices())
-        return wide if n >= 2 * wide else _NARROW
+        return lanes_for(n, jax.local_devices()[0].platform)
 
     def _derivatives(self, u, order: int):
         if not self.has_gradient:

@@ -53,7 +53,7 @@ from typing import ClassVar
 import numpy as np
 
 from ipcjax import space
-from ipcjax._toml import read_toml
+from ipcjax._toml import check_keys, read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.params import check_seed
@@ -370,11 +370,7 @@ def correlation_matrix(tables, names) -> tuple[tuple[float, ...], ...] | None:
     R = np.eye(len(names))
     seen = set()
     for t in tables:
-        unknown = set(t) - {"between", "rho"}
-        if unknown:
-            raise BadInput(
-                f"correlation: unknown key {sorted(unknown)[0]!r} (a table has between, rho)"
-            )
+        check_keys(t, ("between", "rho"), "correlation")
         pair, rho = t.get("between"), t.get("rho")
         if not (
             isinstance(pair, list) and len(pair) == 2 and all(isinstance(n, str) for n in pair)
@@ -421,12 +417,7 @@ def model_from_dict(raw: dict, base: Path | None = None, where: str = "model") -
     relative gains-file and plugin paths start from."""
     if not isinstance(raw, dict):
         raise BadInput(f"{where}: must be a table")
-    unknown = set(raw) - _MODEL_KEYS
-    if unknown:
-        raise BadInput(
-            f"{where}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
-            f"{', '.join(sorted(_MODEL_KEYS))}"
-        )
+    check_keys(raw, _MODEL_KEYS, where)
     controller = raw.get("controller")
     if not isinstance(controller, str):
         raise BadInput(f'{where}: name the controller (controller = "...")')

@@ -23,11 +23,9 @@ initial carries: the ELM's features, the LQR gain) and the run program
 Neither depends on ``T``, so a structure compiles once for every horizon. The start
 program of a controller with ``quick_init`` is compiled for speed of compilation
 (:mod:`ipcjax.sim.compile_options`; its carries are the same bits). The two programs'
-numbers agree with those of one program (:func:`metrics_in_lanes`) to rounding: bit for
-bit without the ELM, and for the ELM at 128 lanes (tests/test_sweep.py); at the CPU's
-1 024 lanes, over 2 s, up to 1.1e-14 relative in float64 and 4.8e-6 in float32, with no
-flag, reason or failure time different (XLA compiles the ELM's loop differently when its
-features are made in the same program). Every batch and sweep runs the two programs.
+numbers agree with those of one program (:func:`metrics_in_lanes`) to rounding, with the
+same flags, reasons and failure times (tests/test_sweep.py states the tolerances). Every
+batch and sweep runs the two programs.
 """
 
 from __future__ import annotations
@@ -51,6 +49,8 @@ from ipcjax.sim.params import SimConfig, SimParams
 __all__ = [
     "LANES",
     "default_lanes",
+    "lanes_for",
+    "NARROW_LANES",
     "batch_size",
     "pad_to_lanes",
     "block_start",
@@ -64,9 +64,9 @@ __all__ = [
     "batch_metrics",
 ]
 
-# Lane-block width per platform. On a CPU a step is about 40-50 small XLA kernels, each with a
-# fixed dispatch cost, so wide blocks pay: 1 024 lanes run 1.3-1.6x faster than 128 on the
-# 2-core CI machine (docs/performance.md). A few thousand fill a GPU.
+# Lane-block width per platform. On a CPU a step is a few dozen small XLA kernels, each with
+# a fixed dispatch cost, so wide blocks pay (docs/performance.md measures it); a few
+# thousand lanes fill a GPU.
 LANES = {"cpu": 1024, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
 # Rollouts whose initial carries are computed together (see block_metrics).
 _INIT_GROUP = 128
@@ -75,6 +75,19 @@ _INIT_GROUP = 128
 def default_lanes(platform: str | None = None) -> int:
     """The lane width of ``platform`` (default: JAX's default backend)."""
     return LANES.get(platform or jax.default_backend(), 1024)
+
+
+NARROW_LANES = 128  # the width of a small batch's blocks
+
+
+def lanes_for(n: int, platform: str | None = None) -> int:
+    """The lane width for a batch of ``n`` rollouts that is evaluated on its own (the
+    reliability methods' points, the explorer's strip): the platform's width for at least
+    two of its blocks, else :data:`NARROW_LANES`, so that a few hundred points do not run
+    mostly padding. It depends on ``n`` and the platform alone, never on the number of
+    devices, so the same points give the same numbers on one device or eight."""
+    wide = default_lanes(platform)
+    return wide if n >= 2 * wide else min(NARROW_LANES, wide)
 
 
 def batch_size(tree) -> int:
@@ -183,12 +196,8 @@ def _state_by_component(config: SimConfig, platform: str) -> bool:
     kernels that read one component of the state (the metrics, the failure test) read it
     strided from a ``(lanes, 4)`` array, which costs float32's 8-wide vectors more than
     float64's 4-wide ones; as four vectors, XLA instead fuses the next state's RK4 sum into
-    each of those kernels, which costs float64 more. Measured on the AMD EPYC (one device,
-    1 024 lanes, M steps/s, docs/performance.md, "Sixth round"): float32 ELM-HNFTSM
-    8.4-8.7 -> 9.5-9.7 and HNFTSM 16.2-16.7 -> 18.9-19.8; float64 4.6-4.8 -> 4.4 and
-    9.3-9.6 -> 8.0-8.2. With 512-bit vectors float64 gains from it too (the AVX-512 EPYC,
-    two devices, batch 4 096: ELM-HNFTSM 13.9-15.6 -> 20.1-21.4, HNFTSM 36-42 -> 42-55,
-    "Ninth round").
+    each of those kernels, which costs float64 more; with 512-bit vectors float64 gains
+    from it too (docs/performance.md has the measurements).
     """
     wide = run_compiler_options(platform).get("xla_cpu_prefer_vector_width") == 512
     return jnp.dtype(config.dtype) == jnp.float32 or wide

@@ -1,23 +1,16 @@
-"""XLA compiler options of the lane-block programs, per platform (docs/performance.md,
-"Fifth round").
+"""XLA compiler options of the lane-block programs, per platform. What each one bought,
+measured, is in docs/performance.md; none of them changes the arithmetic.
 
 - The start program (initial carries) of a controller with ``quick_init`` is compiled for
-  speed of compilation on CPU: without LLVM optimisation and without the fusion emitters
-  it compiles about 1 s sooner and runs a few milliseconds longer per chunk.
+  speed of compilation on CPU (no LLVM optimisation, no fusion emitters): it compiles
+  sooner and runs a few milliseconds longer per chunk.
 - The run program (steps and metrics) is compiled without XLA:CPU's YNNPACK fusions: the
-  one it formed, the ELM's output ``H . beta`` (a multiply and a row sum over the nodes of
-  each lane), ran slower than XLA's own loop.
-- The run program is compiled with XLA's region analysis in copy insertion
-  (``xla_cpu_copy_insertion_use_region_analysis``): without it XLA copied 6-8 of the
-  ``while_loop``'s carried vectors at the start of every step (the sample index, the
-  failure flag, state and metric vectors), with it none. HNFTSM float32 ran 1.14-1.22x
-  faster, ELM-HNFTSM float32 1.06x and float64 up to 1.09x, HNFTSM float64 the same
-  (docs/performance.md, "Tenth round"). Buffers only: the arithmetic is the same. The
-  scalar program of one rollout gets it too (a 10 s rollout 8-9 % sooner).
+  one it forms, the ELM's output ``H . beta``, runs slower than XLA's own loop.
+- The run program and the scalar program of one rollout are compiled with XLA's region
+  analysis in copy insertion (``xla_cpu_copy_insertion_use_region_analysis``): without it
+  XLA copies several of the ``while_loop``'s carried vectors at every step.
 - On a CPU with AVX-512 the run program uses 512-bit vectors (XLA:CPU prefers 256-bit
-  ones by default): on the AVX-512 AMD EPYC ELM-HNFTSM ran 1.2-1.3x and HNFTSM 1.3x
-  faster in float64, 1.1-1.4x and 1.6x in float32 (docs/performance.md, "Ninth round").
-  Elementwise arithmetic rounds the same at any vector width.
+  ones by default). Elementwise arithmetic rounds the same at any vector width.
 
 Every option is an XLA ``DebugOptions`` field, and such fields come and go between jaxlib
 releases (``pyproject.toml`` allows any jax from 0.4.30): an option this jaxlib does not know

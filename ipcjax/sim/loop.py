@@ -144,8 +144,7 @@ def _hold(keep: jax.Array, old: jax.Array, new: jax.Array) -> jax.Array:
     A float array (the ELM's ``beta_hat``) is blended by bit masks instead of a select:
     XLA:CPU emits a select between arrays under one rollout's flag as a branch per
     rollout, and LLVM then left the node loop of the whole update kernel scalar
-    (float32 ELM-HNFTSM 8.8 -> 9.5-9.7 M steps/s with the blend, docs/performance.md,
-    "Sixth round").
+    (docs/performance.md measures the difference).
     """
     if new is old:  # a leaf the step did not change (the ELM's features): nothing to hold
         return new

@@ -28,7 +28,7 @@ import pandas as pd
 from scipy.stats import qmc
 
 from ipcjax import plugins, space
-from ipcjax._toml import read_toml
+from ipcjax._toml import check_keys, read_toml
 from ipcjax.control.registry import CONTROLLERS, ControllerSpec, entry
 from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
@@ -41,6 +41,8 @@ __all__ = [
     "Axis",
     "SweepDesign",
     "KINDS",
+    "kinds",
+    "register_design_kind",
     "load_design",
     "design_from_dict",
     "rollout_table",
@@ -48,19 +50,67 @@ __all__ = [
     "flatten_tables",
 ]
 
-KINDS = ("grid", "zip", "random", "lhs", "sobol")
-# Keys of a design that only some kinds use: given to another kind, they would be ignored.
-KIND_KEYS = {
-    "n_points": ("random", "lhs", "sobol"),
-    "design_seed": ("random", "lhs", "sobol"),
-}
+def _random(n: int, d: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).random((n, d))
+
+
+def _lhs(n: int, d: int, seed: int) -> np.ndarray:
+    return qmc.LatinHypercube(d=d, seed=seed).random(n)
+
+
+def _sobol(n: int, d: int, seed: int) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # balance: see sobol_warning
+        return qmc.Sobol(d=d, scramble=True, seed=seed).random(n)
+
+
+# The sampled kinds: ``sample(n_points, d, design_seed)`` -> ``n_points`` points of the
+# unit cube ``[0, 1)^d``, which each axis maps onto its range or distribution. A plugin
+# adds one with register_design_kind; grid and zip are built from the axes themselves.
+SAMPLERS = {"random": _random, "lhs": _lhs, "sobol": _sobol}
+# Keys of a design that only the sampled kinds use: given to another kind, they would be
+# ignored.
+SAMPLED_KEYS = ("n_points", "design_seed")
+
+
+def kinds() -> tuple[str, ...]:
+    """Every design kind: ``grid``, ``zip`` and the sampled ones (:data:`SAMPLERS`)."""
+    return ("grid", "zip", *SAMPLERS)
+
+
+KINDS = kinds()  # the built-in kinds
+
+
+def register_design_kind(name: str, sample) -> None:
+    """Add a sampled design kind (``docs/extending.md``): ``design = "NAME"`` then draws
+    ``n_points`` points of the unit cube with ``sample(n_points, d, design_seed)``, an
+    array of shape ``(n_points, d)`` in ``[0, 1)``, checked at each draw."""
+    if not (isinstance(name, str) and name) or name in kinds():
+        raise BadInput(f"design kind {name!r}: must be a new, non-empty name")
+    if not callable(sample):
+        raise BadInput(f"design kind {name!r}: sample = {sample!r} must be callable")
+    SAMPLERS[name] = sample
 
 
 def check_kind(kind) -> str:
-    """``kind`` if it is one of :data:`KINDS`, else a one-line :class:`BadInput`."""
-    if not isinstance(kind, str) or kind not in KINDS:
-        raise BadInput(f"design = {kind!r}: must be one of {', '.join(KINDS)}")
+    """``kind`` if it is one of :func:`kinds`, else a one-line :class:`BadInput`."""
+    if not isinstance(kind, str) or kind not in kinds():
+        raise BadInput(f"design = {kind!r}: must be one of {', '.join(kinds())}")
     return kind
+
+
+def _unit_points(kind: str, n: int, d: int, seed: int) -> np.ndarray:
+    """The sampler's points, checked: a plugin's wrong shape or a value outside the unit
+    cube is named as the kind's, not met later as a wrong table."""
+    unit = np.asarray(SAMPLERS[kind](n, d, seed), float)
+    if unit.shape != (n, d):
+        raise BadInput(
+            f"design kind {kind!r}: its sampler returned shape {unit.shape}, not ({n}, {d}) "
+            "(n_points, axes)"
+        )
+    if not np.all((unit >= 0.0) & (unit < 1.0)):
+        raise BadInput(f"design kind {kind!r}: its sampler returned points outside [0, 1)")
+    return unit
 
 
 def check_seed(key: str, value, last: int = MAX_SEED, why: str = "") -> int:
@@ -325,15 +375,7 @@ class SweepDesign:
             return pd.DataFrame(cols, index=pd.RangeIndex(n))
         if self.kind == "zip":
             return pd.DataFrame({a.name: np.asarray(a.values) for a in self.axes})
-        d = len(self.axes)
-        if self.kind == "random":
-            unit = np.random.default_rng(self.design_seed).random((self.n_points, d))
-        elif self.kind == "lhs":
-            unit = qmc.LatinHypercube(d=d, seed=self.design_seed).random(self.n_points)
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # balance: see sobol_warning
-                unit = qmc.Sobol(d=d, scramble=True, seed=self.design_seed).random(self.n_points)
+        unit = _unit_points(self.kind, self.n_points, len(self.axes), self.design_seed)
         return pd.DataFrame({a.name: a.from_unit(unit[:, i]) for i, a in enumerate(self.axes)})
 
     def structures(self) -> list[ControllerSpec]:
@@ -491,28 +533,23 @@ def _gains_files(raw, base: Path | None) -> dict:
 def design_from_dict(raw: dict, base: Path | None = None) -> SweepDesign:
     """A design from a parsed TOML/JSON mapping (see ``examples/mass_sweep.toml``);
     ``base`` is the folder relative gains-file paths start from."""
-    unknown = set(raw) - _TOP_KEYS
-    if unknown:
-        # the other TOML files of examples/: say which command reads them
+    if set(raw) - _TOP_KEYS:  # the other TOML files of examples/: say which command reads them
         if {"inputs", "limit"} & set(raw):
             hint = "this is a reliability model: ipcjax reliability FILE"
         elif all(isinstance(v, dict) and v and set(v) <= _AXIS_KEYS for v in raw.values()):
             hint = "this is a box of parameter ranges: ipcjax worst-case --box FILE"
         else:
             hint = "a controller's options go in an [options] table: NAME = [values]"
-        raise BadInput(
-            f"unknown key {sorted(unknown)[0]!r}: allowed keys are {', '.join(sorted(_TOP_KEYS))} "
-            f"({hint})"
-        )
-    kind = check_kind(raw.get("design", "grid"))  # first: which other keys apply depends on it
-    for key, kinds in KIND_KEYS.items():
-        if key in raw and kind not in kinds:
+        check_keys(raw, _TOP_KEYS, hint=hint)
+    if "plugins" in raw:  # first: the kind, controllers and options below may be theirs
+        plugins.load_all(raw["plugins"], beside=base)
+    kind = check_kind(raw.get("design", "grid"))  # next: which other keys apply depends on it
+    for key in SAMPLED_KEYS:
+        if key in raw and kind not in SAMPLERS:
             raise BadInput(
                 f"{key} = {raw[key]!r}: design = {kind!r} does not use it (only "
-                f"{', '.join(kinds)} designs take {key}); remove it or change the design"
+                f"{', '.join(SAMPLERS)} designs take {key}); remove it or change the design"
             )
-    if "plugins" in raw:  # first: the controllers and options below may be theirs
-        plugins.load_all(raw["plugins"], beside=base)
     axes_raw = raw.get("axes", {})  # none: one point, the scenario with its fixed values
     if not isinstance(axes_raw, dict):
         raise BadInput("axes: must be [axes.NAME] tables")

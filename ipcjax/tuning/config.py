@@ -7,9 +7,8 @@ Defaults (:func:`default_config`):
   starting at 1-2 s for 0.5 s, a 0-1.5 N sinusoid of 0.5-3 rad/s, 2 seeds per point,
   horizon **T = 4 s**. Four seconds hold the whole transient from ``theta0`` (the Table 2
   controllers settle in 3-4 s) and the response to one shock, which is where the cost
-  is; each gradient step then costs about 0.7 s on 2 cores for 32 rollouts
-  (``jax.checkpoint`` keeps the memory to the scan carry, so 10 s fits too, at 2.5x the
-  time per step).
+  is, at less than half the cost per gradient step of 10 s (``jax.checkpoint`` keeps the
+  memory to the scan carry, so 10 s fits too).
 - held out: the paper's four scenarios at 10 s (other seeds: 1000 onwards), and a
   different robustness set -- 48 Latin-hypercube points (another design seed) over mass
   x0.5-x3.5, a 0-12 N shock at 2-7 s, a 0-2 N sinusoid of 0.5-5 rad/s, at 10 s.
@@ -21,7 +20,7 @@ import dataclasses
 from pathlib import Path
 
 from ipcjax import plugins
-from ipcjax._toml import read_toml
+from ipcjax._toml import check_keys, read_toml
 from ipcjax.control.registry import entry
 from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
@@ -127,21 +126,38 @@ def _positive(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < float("inf")
 
 
-def _train_design(controller: str) -> SweepDesign:
+def _disturbed_design(
+    controller: str, *, mass, shock, onset, periodic, frequency, **design
+) -> SweepDesign:
+    """A Latin hypercube over the mass scale (log), a 0.5 s shock (amplitude and onset)
+    and a sinusoid (amplitude and frequency), 2 seeds per point: the shape of the default
+    training and robustness designs (module docstring); ``design`` the rest."""
     return SweepDesign(
         axes=(
-            Axis("mass_scale", 0.5, 3.0, log=True),
-            Axis("shock_amplitude", 0.0, 10.0),
-            Axis("shock_onset", 1.0, 2.0),
-            Axis("periodic_amplitude", 0.0, 1.5),
-            Axis("periodic_frequency", 0.5, 3.0),
+            Axis("mass_scale", *mass, log=True),
+            Axis("shock_amplitude", *shock),
+            Axis("shock_onset", *onset),
+            Axis("periodic_amplitude", *periodic),
+            Axis("periodic_frequency", *frequency),
         ),
         controllers=(controller,),
         kind="lhs",
-        n_points=16,
         seeds=2,
-        T=4.0,
         values={"shock_duration": 0.5},
+        **design,
+    )
+
+
+def _train_design(controller: str) -> SweepDesign:
+    return _disturbed_design(
+        controller,
+        mass=(0.5, 3.0),
+        shock=(0.0, 10.0),
+        onset=(1.0, 2.0),
+        periodic=(0.0, 1.5),
+        frequency=(0.5, 3.0),
+        n_points=16,
+        T=4.0,
         design_seed=1,
     )
 
@@ -158,20 +174,15 @@ def paper_scenario_design(controller: str, scenario: str, seeds: int = 16) -> Sw
 
 
 def _robust_design(controller: str) -> SweepDesign:
-    return SweepDesign(
-        axes=(
-            Axis("mass_scale", 0.5, 3.5, log=True),
-            Axis("shock_amplitude", 0.0, 12.0),
-            Axis("shock_onset", 2.0, 7.0),
-            Axis("periodic_amplitude", 0.0, 2.0),
-            Axis("periodic_frequency", 0.5, 5.0),
-        ),
-        controllers=(controller,),
-        kind="lhs",
+    return _disturbed_design(
+        controller,
+        mass=(0.5, 3.5),
+        shock=(0.0, 12.0),
+        onset=(2.0, 7.0),
+        periodic=(0.0, 2.0),
+        frequency=(0.5, 5.0),
         n_points=48,
-        seeds=2,
         T=10.0,
-        values={"shock_duration": 0.5},
         design_seed=7,
         first_seed=HELDOUT_SEED,
     )
@@ -235,12 +246,7 @@ def load_config(path: str | Path, controller: str | None = None) -> TuneConfig:
     """
     path = Path(path)
     raw = read_toml(path, f"config {str(path)!r}")
-    unknown = set(raw) - _KEYS
-    if unknown:
-        raise BadInput(
-            f"config {str(path)!r}: unknown key {sorted(unknown)[0]!r}: allowed keys are "
-            f"{', '.join(sorted(_KEYS))}"
-        )
+    check_keys(raw, _KEYS, f"config {str(path)!r}")
     if "plugins" in raw:  # first: the controller may be theirs
         plugins.load_all(raw["plugins"], beside=path.parent)
     name = controller or raw.get("controller")
