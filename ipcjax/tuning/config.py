@@ -126,20 +126,24 @@ def _positive(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < float("inf")
 
 
-def _disturbed_design(
-    controller: str, *, mass, shock, onset, periodic, frequency, **design
-) -> SweepDesign:
-    """A Latin hypercube over the mass scale (log), a 0.5 s shock (amplitude and onset)
-    and a sinusoid (amplitude and frequency), 2 seeds per point: the shape of the default
-    training and robustness designs (module docstring); ``design`` the rest."""
+# The disturbed axes of the default training and robustness designs, in this order, each
+# (low, high): mass scale (log), shock amplitude (N) and onset (s) of a 0.5 s shock,
+# sinusoid amplitude (N) and frequency (rad/s).
+_DISTURBED = ("mass_scale", "shock_amplitude", "shock_onset", "periodic_amplitude",
+              "periodic_frequency")  # fmt: skip
+_TRAIN_RANGES = ((0.5, 3.0), (0.0, 10.0), (1.0, 2.0), (0.0, 1.5), (0.5, 3.0))
+_ROBUST_RANGES = ((0.5, 3.5), (0.0, 12.0), (2.0, 7.0), (0.0, 2.0), (0.5, 5.0))
+
+
+def _disturbed_design(controller: str, ranges, **design) -> SweepDesign:
+    """A Latin hypercube over :data:`_DISTURBED` within ``ranges``, 2 seeds per point: the
+    shape of the default training and robustness designs (module docstring)."""
+    axes = tuple(
+        Axis(name, low, high, log=name == "mass_scale")
+        for name, (low, high) in zip(_DISTURBED, ranges, strict=True)
+    )
     return SweepDesign(
-        axes=(
-            Axis("mass_scale", *mass, log=True),
-            Axis("shock_amplitude", *shock),
-            Axis("shock_onset", *onset),
-            Axis("periodic_amplitude", *periodic),
-            Axis("periodic_frequency", *frequency),
-        ),
+        axes=axes,
         controllers=(controller,),
         kind="lhs",
         seeds=2,
@@ -149,17 +153,7 @@ def _disturbed_design(
 
 
 def _train_design(controller: str) -> SweepDesign:
-    return _disturbed_design(
-        controller,
-        mass=(0.5, 3.0),
-        shock=(0.0, 10.0),
-        onset=(1.0, 2.0),
-        periodic=(0.0, 1.5),
-        frequency=(0.5, 3.0),
-        n_points=16,
-        T=4.0,
-        design_seed=1,
-    )
+    return _disturbed_design(controller, _TRAIN_RANGES, n_points=16, T=4.0, design_seed=1)
 
 
 def paper_scenario_design(controller: str, scenario: str, seeds: int = 16) -> SweepDesign:
@@ -175,16 +169,7 @@ def paper_scenario_design(controller: str, scenario: str, seeds: int = 16) -> Sw
 
 def _robust_design(controller: str) -> SweepDesign:
     return _disturbed_design(
-        controller,
-        mass=(0.5, 3.5),
-        shock=(0.0, 12.0),
-        onset=(2.0, 7.0),
-        periodic=(0.0, 2.0),
-        frequency=(0.5, 5.0),
-        n_points=48,
-        T=10.0,
-        design_seed=7,
-        first_seed=HELDOUT_SEED,
+        controller, _ROBUST_RANGES, n_points=48, T=10.0, design_seed=7, first_seed=HELDOUT_SEED
     )
 
 
