@@ -175,3 +175,24 @@ def test_the_explorer_takes_the_setting_and_refuses_other_keywords():
     assert session.replace(scenario="shock").setting == SETTING
     with pytest.raises(BadInput, match="explore: unknown keyword 'integratr'"):
         Session("hnftsm", T=0.3, integratr="euler")
+
+
+def test_a_sweep_written_before_the_setting_keys_existed_still_resumes(tmp_path):
+    from ipcjax.sweep import run_sweep
+    from ipcjax.sweep.design import SweepDesign
+    from ipcjax.uncertain import Uncertain
+
+    design = SweepDesign(
+        axes=(Uncertain("mass_scale", values=(1.0, 2.0)),), controllers=("hsmc",), T=0.05
+    )
+    first = run_sweep(design, tmp_path / "o", quiet=True)
+    manifest = tmp_path / "o" / "manifest.json"
+    old = json.loads(manifest.read_text())
+    for key in SETTING_KEYS:  # as an older version wrote it
+        del old["design"][key]
+    manifest.write_text(json.dumps(old))
+    again = run_sweep(design, tmp_path / "o", resume=True, quiet=True)
+    pd.testing.assert_frame_equal(first, again)
+    euler = SweepDesign(**{**design.__dict__, "integrator": "euler"})
+    with pytest.raises(BadInput, match="holds a different sweep"):
+        run_sweep(euler, tmp_path / "o", resume=True, quiet=True)

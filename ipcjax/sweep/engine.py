@@ -273,6 +273,10 @@ def run_sweep(
     manifest_path = out / MANIFEST_FILE
     if resume and manifest_path.exists():
         old = json.loads(manifest_path.read_text())
+        # a key an older version did not write had its default then: the same sweep
+        defaults = json.loads(json.dumps(SweepDesign().to_dict()))
+        if isinstance(old.get("design"), dict):
+            old["design"] = {**defaults, **old["design"]}
         if old != json.loads(json.dumps(manifest)):  # tuples come back as lists
             raise BadInput(
                 f"--resume: {str(out)!r} holds a different sweep (design, chunk "
