@@ -20,15 +20,10 @@ from ipcjax.errors import BadInput
 from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
+from ipcjax.setting import Setting
 from ipcjax.sim.compile_options import rollout_compiler_options
 from ipcjax.sim.loop import RolloutResult, rollout
-from ipcjax.sim.params import (
-    SimConfig,
-    SimParams,
-    check_initial_state,
-    check_seed,
-    n_steps_for,
-)
+from ipcjax.sim.params import SimConfig, SimParams, check_initial_state, check_seed
 
 __all__ = ["build", "simulate", "run_one", "jit_rollout"]
 
@@ -109,17 +104,16 @@ def build(
             f"{key} = {overrides[key]!r}: not an option of controller {spec.name} "
             f"(options: {', '.join(spec.entry.options) or 'none'}) nor a scenario field"
         )
-    config = SimConfig(
-        controller=spec,
-        n_steps=n_steps_for(T, dt),
+    config = Setting(
+        spec,
+        T=T,
+        dt=dt,
         integrator=integrator,
         substeps=substeps,
         disturbance_channel=disturbance_channel,
         controller_knows_plant=controller_knows_plant,
         dtype=dtype,
-        record=record,
-        surrogates=surrogates,
-    )
+    ).config(record=record, surrogates=surrogates)
     params = SimParams(
         gains=gains if gains is not None else spec.entry.gains(),
         plant=plant if plant is not None else PlantParams(),

@@ -13,7 +13,8 @@ from inprocess import cli_here
 
 import ipcjax
 from ipcjax.errors import BadInput
-from ipcjax.sweep.design import SETTING_KEYS, design_from_dict
+from ipcjax.setting import SETTING_KEYS
+from ipcjax.sweep.design import design_from_dict
 
 SETTING = {
     "integrator": "euler",
@@ -196,3 +197,18 @@ def test_a_sweep_written_before_the_setting_keys_existed_still_resumes(tmp_path)
     euler = SweepDesign(**{**design.__dict__, "integrator": "euler"})
     with pytest.raises(BadInput, match="holds a different sweep"):
         run_sweep(euler, tmp_path / "o", resume=True, quiet=True)
+
+
+def test_a_setting_is_the_one_constructor_of_a_sim_config():
+    import ast
+    from pathlib import Path
+
+    root = Path(ipcjax.__file__).parent
+    calls = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call):
+                name = getattr(node.func, "id", getattr(node.func, "attr", None))
+                if name == "SimConfig":
+                    calls.append(str(path.relative_to(root)))
+    assert calls == ["setting.py"], calls

@@ -32,10 +32,11 @@ from ipcjax.control.registry import ControllerSpec
 from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.explorer.controls import slider_range
+from ipcjax.setting import SETTING_KEYS
 from ipcjax.sim.batch import lanes_for
 from ipcjax.sim.loop import RolloutResult
 from ipcjax.sim.params import check_seed
-from ipcjax.sweep.design import SETTING_KEYS, SweepDesign
+from ipcjax.sweep.design import SweepDesign
 from ipcjax.sweep.population import evaluate_points, local_devices
 from ipcjax.sweep.stats import summarize
 from ipcjax.uncertain import Uncertain

@@ -55,9 +55,10 @@ import numpy as np
 from ipcjax import space
 from ipcjax._toml import check_keys, read_toml
 from ipcjax.errors import BadInput
+from ipcjax.setting import SETTING_KEYS
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.params import check_seed
-from ipcjax.sweep.design import SETTING_KEYS, SweepDesign, design_from_dict, flatten_tables
+from ipcjax.sweep.design import SweepDesign, design_from_dict, flatten_tables
 from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
 __all__ = [

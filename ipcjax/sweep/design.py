@@ -34,6 +34,7 @@ from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, gains_from_values, read_gains
 from ipcjax.model.scenarios import SCENARIOS
+from ipcjax.setting import SETTING_KEYS, Setting
 from ipcjax.sim.params import MAX_SEED, SimConfig, n_steps_for
 from ipcjax.uncertain import TABLE_KEYS, Uncertain, from_table, is_number
 
@@ -49,6 +50,7 @@ __all__ = [
     "option_columns",
     "flatten_tables",
 ]
+
 
 def _random(n: int, d: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).random((n, d))
@@ -401,17 +403,18 @@ class SweepDesign:
         ``checkpoint`` per sample for reverse-mode gradients. Every analysis that builds
         rollouts of a design takes its structure from here, so a float32 design is
         float32 everywhere and an Euler design is Euler everywhere."""
-        return SimConfig(
-            controller=spec,
-            n_steps=self.n_steps,
-            integrator=self.integrator,
-            substeps=self.substeps,
-            disturbance_channel=self.disturbance_channel,
-            controller_knows_plant=self.controller_knows_plant,
-            dtype=self.dtype,
-            surrogates=self.surrogates if surrogates is None else surrogates,
-            checkpoint=checkpoint,
-        )
+        with space.implausible_allowed(self.allow_implausible):
+            setting = Setting(
+                spec,
+                T=self.T,
+                dt=self.dt,
+                **{key: getattr(self, key) for key in SETTING_KEYS},
+                dtype=self.dtype,
+            )
+            return setting.config(
+                surrogates=self.surrogates if surrogates is None else surrogates,
+                checkpoint=checkpoint,
+            )
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -465,10 +468,6 @@ def sobol_warning(design: SweepDesign) -> str | None:
         return f"Sobol: n_points = {n} is not a power of 2; balance is lost"
     return None
 
-
-# How a rollout is integrated and what its controller knows: the same names as the keywords
-# of ipcjax.build, in every file that describes rollouts (designs, models, tuning files).
-SETTING_KEYS = ("integrator", "substeps", "disturbance_channel", "controller_knows_plant")
 
 _TOP_KEYS = {
     "design",

@@ -26,13 +26,8 @@ from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.gainsfile import gain_name, read_gains
 from ipcjax.model.scenarios import SCENARIOS
-from ipcjax.sweep.design import (
-    SETTING_KEYS,
-    Axis,
-    SweepDesign,
-    design_from_dict,
-    flatten_tables,
-)
+from ipcjax.setting import SETTING_KEYS
+from ipcjax.sweep.design import Axis, SweepDesign, design_from_dict, flatten_tables
 from ipcjax.tuning.objective import OBJECTIVES, Weights
 from ipcjax.tuning.parametrize import Bound
 from ipcjax.uncertain import from_table, is_number

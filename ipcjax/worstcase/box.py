@@ -29,7 +29,8 @@ from ipcjax import plugins, space
 from ipcjax._toml import read_toml
 from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
-from ipcjax.sweep.design import SETTING_KEYS, flatten_tables
+from ipcjax.setting import SETTING_KEYS
+from ipcjax.sweep.design import flatten_tables
 from ipcjax.uncertain import Uncertain, from_table
 
 __all__ = ["Box", "load_box", "box_from_dict", "PAPER_BOX"]
