@@ -17,7 +17,6 @@ import numpy as np
 from ipcjax import space
 from ipcjax.control.registry import ControllerSpec, entry
 from ipcjax.errors import BadInput
-from ipcjax.model.failure import Limits
 from ipcjax.model.plant import PlantParams
 from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.setting import Setting
@@ -104,7 +103,7 @@ def build(
             f"{key} = {overrides[key]!r}: not an option of controller {spec.name} "
             f"(options: {', '.join(spec.entry.options) or 'none'}) nor a scenario field"
         )
-    config = Setting(
+    setting = Setting(
         spec,
         T=T,
         dt=dt,
@@ -113,15 +112,15 @@ def build(
         disturbance_channel=disturbance_channel,
         controller_knows_plant=controller_knows_plant,
         dtype=dtype,
-    ).config(record=record, surrogates=surrogates)
-    params = SimParams(
-        gains=gains if gains is not None else spec.entry.gains(),
-        plant=plant if plant is not None else PlantParams(),
-        scenario=named_scenario(scenario),
-        dt=dt,
-        limits=Limits(theta_fail=theta_fail, x_fail=x_fail),
+        scenario=scenario,
+        values={**named, **(values or {})},
+        gains=gains,
+        plant=plant,
+        theta_fail=theta_fail,
+        x_fail=x_fail,
     )
-    params = space.update(params, {**named, **(values or {})})
+    config = setting.config(record=record, surrogates=surrogates)
+    params = setting.params()
     check_initial_state(params)
     return config, params
 

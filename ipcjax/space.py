@@ -334,4 +334,6 @@ def update(params: SimParams, values: Mapping[str, object], labels=None) -> SimP
 
 def default_params(controller: str | ControllerSpec) -> SimParams:
     """Table 1 plant, the controller's Table 2 gains, the nominal scenario."""
-    return SimParams(gains=_gains_cls(controller)())
+    from ipcjax.setting import Setting  # the one constructor of SimParams; it reads this module
+
+    return Setting(ControllerSpec.of(controller)).params()

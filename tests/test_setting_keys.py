@@ -199,7 +199,8 @@ def test_a_sweep_written_before_the_setting_keys_existed_still_resumes(tmp_path)
         run_sweep(euler, tmp_path / "o", resume=True, quiet=True)
 
 
-def test_a_setting_is_the_one_constructor_of_a_sim_config():
+@pytest.mark.parametrize("cls", ["SimConfig", "SimParams"])
+def test_a_setting_is_the_one_constructor_of_a_sim_config_and_its_params(cls):
     import ast
     from pathlib import Path
 
@@ -209,6 +210,23 @@ def test_a_setting_is_the_one_constructor_of_a_sim_config():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Call):
                 name = getattr(node.func, "id", getattr(node.func, "attr", None))
-                if name == "SimConfig":
+                if name == cls:
                     calls.append(str(path.relative_to(root)))
     assert calls == ["setting.py"], calls
+
+
+def test_build_and_a_design_give_the_same_params_for_the_same_setting():
+    import jax
+
+    from ipcjax.sweep.population import base_params
+
+    values = {"mass_scale": 2.0, "shock_amplitude": 3.0, "gains.k1": 12.0}
+    _, built = ipcjax.build("hnftsm", "shock", T=1.0, values=values)
+    design = design_from_dict(
+        {"controllers": ["hnftsm"], "scenario": "shock", "T": 1.0, "set": values}
+    )
+    from_design = base_params(design, design.structures()[0])
+    same = jax.tree.map(
+        lambda a, b: bool(np.all(np.asarray(a) == np.asarray(b))), built, from_design
+    )
+    assert all(jax.tree.leaves(same))

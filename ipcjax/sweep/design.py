@@ -403,18 +403,25 @@ class SweepDesign:
         ``checkpoint`` per sample for reverse-mode gradients. Every analysis that builds
         rollouts of a design takes its structure from here, so a float32 design is
         float32 everywhere and an Euler design is Euler everywhere."""
-        with space.implausible_allowed(self.allow_implausible):
-            setting = Setting(
-                spec,
-                T=self.T,
-                dt=self.dt,
-                **{key: getattr(self, key) for key in SETTING_KEYS},
-                dtype=self.dtype,
-            )
-            return setting.config(
-                surrogates=self.surrogates if surrogates is None else surrogates,
-                checkpoint=checkpoint,
-            )
+        return self.setting(spec).config(
+            surrogates=self.surrogates if surrogates is None else surrogates,
+            checkpoint=checkpoint,
+        )
+
+    def setting(self, spec: ControllerSpec) -> Setting:
+        """The :class:`~ipcjax.setting.Setting` of this design's rollouts of ``spec``: its
+        scenario, horizon, ``dt``, structure keys, ``dtype``, fixed values and the gains it
+        gives ``spec``'s controller (after the fixed values)."""
+        return Setting(
+            spec,
+            T=self.T,
+            dt=self.dt,
+            **{key: getattr(self, key) for key in SETTING_KEYS},
+            dtype=self.dtype,
+            scenario=self.scenario,
+            values={**self.values, **self.gains.get(spec.name, {})},
+            allow_implausible=self.allow_implausible,
+        )
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -38,7 +38,6 @@ from ipcjax.control.registry import ControllerSpec
 from ipcjax.counts import check_count
 from ipcjax.errors import BadInput
 from ipcjax.model.failure import FAILURE_REASONS
-from ipcjax.model.scenarios import scenario as named_scenario
 from ipcjax.sim import metrics as metrics_lib
 from ipcjax.sim.batch import LANES, default_lanes, lane_runner, pad_to_lanes
 from ipcjax.sim.loop import rollout
@@ -70,12 +69,7 @@ __all__ = [
 def base_params(design: SweepDesign, spec: ControllerSpec) -> SimParams:
     """The parameters every rollout of ``spec`` starts from: its Table 2 gains, the
     design's scenario preset and ``dt``, and the design's fixed values."""
-    base = SimParams(
-        gains=spec.entry.gains(), scenario=named_scenario(design.scenario), dt=design.dt
-    )
-    with space.implausible_allowed(design.allow_implausible):
-        base = space.update(base, design.values, {n: f"set {n}" for n in design.values})
-        return space.update(base, design.gains.get(spec.name, {}))
+    return design.setting(spec).params({n: f"set {n}" for n in design.values})
 
 
 def params_for_rows(
