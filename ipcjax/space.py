@@ -49,7 +49,6 @@ __all__ = [
     "sets_of",
     "check_distinct",
     "implausible_allowed",
-    "default_params",
 ]
 
 
@@ -330,10 +329,3 @@ def update(params: SimParams, values: Mapping[str, object], labels=None) -> SimP
     for name, value in values.items():
         params = set(params, name, value, labels.get(name))
     return params
-
-
-def default_params(controller: str | ControllerSpec) -> SimParams:
-    """Table 1 plant, the controller's Table 2 gains, the nominal scenario."""
-    from ipcjax.setting import Setting  # the one constructor of SimParams; it reads this module
-
-    return Setting(ControllerSpec.of(controller)).params()

@@ -18,6 +18,7 @@ from ipcjax.errors import BadInput
 from ipcjax.explorer.controls import default_names, slider_range, slider_ranges
 from ipcjax.explorer.debounce import Debounced
 from ipcjax.explorer.session import Session
+from ipcjax.setting import Setting
 from ipcjax.uncertain import Uncertain
 
 pytest.importorskip("ipywidgets")
@@ -43,7 +44,7 @@ def app():
 
 def test_slider_ranges_come_from_the_declarations():
     spec = ControllerSpec.of("elm-hnftsm")
-    base = ipcjax.space.default_params(spec)
+    base = Setting(spec).params()
     ranges = slider_ranges(None, spec, base)
     assert list(ranges) == list(default_names(spec))  # every gain, then mass_scale
     zeta = ranges["gains.zeta1"]  # declared (1, 2): that range, off its open ends
@@ -58,7 +59,7 @@ def test_slider_ranges_come_from_the_declarations():
 
 def test_a_given_range_wins_and_other_controllers_gains_are_left_out():
     spec = ControllerSpec.of("hntsm")
-    base = ipcjax.space.default_params(spec)
+    base = Setting(spec).params()
     given = Uncertain("theta0", -0.3, 0.3)
     ranges = slider_ranges(["gains.eta", given, "gains.k2"], spec, base)
     assert list(ranges) == ["theta0", "gains.k2"]  # HNTSM has no ELM gain eta
@@ -268,7 +269,7 @@ def test_a_slider_grid_holds_the_value_so_a_browser_does_not_move_it():
     from ipcjax.explorer.app import _grid, _read, _slider
 
     spec = ControllerSpec.of("elm-hnftsm")
-    base = ipcjax.space.default_params(spec)
+    base = Setting(spec).params()
     for name, r in slider_ranges(None, spec, base).items():
         value = float(ipcjax.space.get(base, name))
         s = _slider(r, value, "")
@@ -293,7 +294,7 @@ def test_an_axis_or_a_slider_may_be_given_by_name_alone():
     assert (s.axis.low, s.axis.high, s.axis.size) == (-63.0, 77.0, 9)
     assert list(s.points.shock_amplitude) == list(np.linspace(-63.0, 77.0, 9))
     spec = ControllerSpec.of("hntsm")
-    assert list(slider_ranges("gains.k1", spec, ipcjax.space.default_params(spec))) == ["gains.k1"]
+    assert list(slider_ranges("gains.k1", spec, Setting(spec).params())) == ["gains.k1"]
     with pytest.raises(BadInput, match="explore axis = 3"):
         Session("hntsm", axis=3)
     with pytest.raises(BadInput, match="needs values"):
