@@ -217,7 +217,7 @@ class SweepDesign:
 
     def __post_init__(self):
         check_kind(self.kind)  # first: the checks below depend on it
-        for key in ("surrogates", "allow_implausible", "controller_knows_plant"):
+        for key in ("surrogates", "allow_implausible"):  # controller_knows_plant: Setting
             if not isinstance(getattr(self, key), bool):
                 raise BadInput(f"{key} = {getattr(self, key)!r}: must be true or false")
         for name in ("axes", "controllers"):
