@@ -250,7 +250,7 @@ def test_one_at_a_time_counts_failures_per_value():
 
 
 def test_a_float32_design_runs_its_derivatives_in_float32_too():
-    """The gradient modes take their structure from the design (population.sim_config):
+    """The gradient modes take their structure from the design (SweepDesign.sim_config):
     a float32 design's derivatives are float32 numbers, close to float64's, not float64
     ones silently (tuning, the worst-case ascent and DGSM build theirs the same way)."""
     from ipcjax.tuning.objective import training_set

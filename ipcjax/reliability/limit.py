@@ -33,7 +33,7 @@ from ipcjax.errors import BadInput
 from ipcjax.reliability.model import Limit, ReliabilityModel, mixing_matrix
 from ipcjax.sim.batch import lanes_for
 from ipcjax.sim.params import SimConfig
-from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sim_config
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of
 
 __all__ = ["LimitState", "FunctionLimitState", "PendulumLimitState"]
 
@@ -212,7 +212,7 @@ class PendulumLimitState(LimitState):
                 "it has no useful derivative: use --method mc or subset"
             )
         u = self._points(u)
-        config = sim_config(self.design, self.spec)
+        config = self.design.sim_config(self.spec)
         run = _compiled(config, self.model.inputs, self.model.limit, order, self.model.correlation)
         key = jax.random.key(self.model.seed)
         params = jax.tree.map(jnp.asarray, self.base)

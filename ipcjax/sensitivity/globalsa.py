@@ -48,7 +48,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sensitivity.inputs import Input
 from ipcjax.sensitivity.local import metric_jacobians
 from ipcjax.sweep.design import Axis, SweepDesign, rollout_table
-from ipcjax.sweep.population import evaluate_points, params_for_rows, row_keys, sim_config
+from ipcjax.sweep.population import evaluate_points, params_for_rows, row_keys
 
 __all__ = [
     "saltelli_sample",
@@ -331,7 +331,7 @@ def simulator_gradients(
         table = rollout_table(design)
         params = params_for_rows(design, spec, table)
         keys = row_keys(table)
-        config = sim_config(design, spec, surrogates=True)
+        config = design.sim_config(spec, surrogates=True)
         names, logs = [i.name for i in inputs], [i.log for i in inputs]
         # the one derivative path (sensitivity.local): in each input's uniform coordinate
         V, J, failed = metric_jacobians(config, names, metrics, params, keys, z, logs, batch)

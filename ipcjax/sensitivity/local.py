@@ -29,7 +29,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import metric, smooth_names
 from ipcjax.sim.params import SimConfig
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys, sim_config
+from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys
 
 __all__ = [
     "metric_jacobians",
@@ -142,7 +142,7 @@ def local_sensitivities(
     params = params_for_rows(design, spec, table)
     keys = row_keys(table)
     v0 = np.stack([np.asarray(space.get(params, n), float) * np.ones(len(table)) for n in names], 1)
-    config = sim_config(design, spec, surrogates=True)
+    config = design.sim_config(spec, surrogates=True)
     F, J, failed = metric_jacobians(config, names, metrics, params, keys, v0, batch=batch)
     rows = []
     base = table.reset_index(drop=True)

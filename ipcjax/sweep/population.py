@@ -48,7 +48,6 @@ __all__ = [
     "evaluate",
     "evaluate_points",
     "metrics_of",
-    "sim_config",
     "row_keys",
     "check_points",
     "params_for_rows",
@@ -178,17 +177,6 @@ def frame(design, block: pd.DataFrame, m) -> pd.DataFrame:
     )
 
 
-def sim_config(
-    design: SweepDesign,
-    spec: ControllerSpec,
-    *,
-    surrogates: bool | None = None,
-    checkpoint: bool = False,
-) -> SimConfig:
-    """:meth:`SweepDesign.sim_config`: the static structure of ``design``'s rollouts."""
-    return design.sim_config(spec, surrogates=surrogates, checkpoint=checkpoint)
-
-
 def row_keys(rows: pd.DataFrame) -> jax.Array:
     """The PRNG key of each row, from its ``seed`` column."""
     return jax.vmap(jax.random.key)(jnp.asarray(rows.seed.to_numpy()))
@@ -196,7 +184,7 @@ def row_keys(rows: pd.DataFrame) -> jax.Array:
 
 def dispatch(design, spec, block: pd.DataFrame, devs, lanes):
     """Start the metrics of one chunk (JAX returns at once; the arrays fill in later)."""
-    runner = chunk_runner(sim_config(design, spec), devs, lanes)
+    runner = chunk_runner(design.sim_config(spec), devs, lanes)
     params = params_for_rows(design, spec, block)
     # the seeds, not their keys: the start program makes the keys (on the host, the
     # padding and the keys would each compile a small program of their own)

@@ -34,7 +34,7 @@ from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import Metrics, metric, smooth_names
 from ipcjax.sim.params import SimConfig, SimParams
 from ipcjax.sweep.design import SweepDesign, rollout_table
-from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys, sim_config
+from ipcjax.sweep.population import metrics_of, params_for_rows, row_keys
 from ipcjax.tuning.parametrize import Parametrization
 
 __all__ = ["Weights", "TrainingSet", "training_set", "rollout_cost", "population", "Objective"]
@@ -103,7 +103,7 @@ def training_set(design: SweepDesign, controller: str | ControllerSpec) -> Train
     table = rollout_table(design)
     params = jax.tree.map(jnp.asarray, params_for_rows(design, spec, table))
     keys = row_keys(table)
-    config = sim_config(design, spec, surrogates=True, checkpoint=True)
+    config = design.sim_config(spec, surrogates=True, checkpoint=True)
     return TrainingSet(config, params, keys, design.T)
 
 

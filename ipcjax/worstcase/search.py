@@ -41,7 +41,7 @@ from ipcjax.counts import COUNTS, check_count
 from ipcjax.errors import BadInput
 from ipcjax.sim.metrics import declared, metric
 from ipcjax.sweep.design import SweepDesign
-from ipcjax.sweep.population import base_params, evaluate_points, metrics_of, sim_config
+from ipcjax.sweep.population import base_params, evaluate_points, metrics_of
 from ipcjax.worstcase.box import Box
 
 __all__ = [
@@ -296,7 +296,7 @@ def gradient_search(
     box.check(spec)
     design = _design(base, spec.name, sharpness)
     T = design.T
-    config = sim_config(design, spec, surrogates=True, checkpoint=True)
+    config = design.sim_config(spec, surrogates=True, checkpoint=True)
     p0 = jax.tree.map(jnp.asarray, base_params(design, spec))
     key = jax.random.key(design.first_seed)
     u0 = qmc.LatinHypercube(d=len(box.dims), seed=seed).random(starts)
