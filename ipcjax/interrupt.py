@@ -59,6 +59,7 @@ __all__ = [
     "terminate_like_ctrl_c",
     "raise_pending",
     "on_lost_signal",
+    "lost_signal_note",
     "report_and_exit",
     "quit_while_importing",
     "restore_after_import",
@@ -379,6 +380,18 @@ def on_lost_signal(note) -> None:
     :func:`terminate_like_ctrl_c` prints, doing any cleanup first, when a signal's
     exception was dropped; the same words a command prints when it catches the exception."""
     _LOST_NOTE[:] = [note]
+
+
+@contextlib.contextmanager
+def lost_signal_note(note):
+    """:func:`on_lost_signal` inside the block, and the note before it again after (a
+    later sweep of the same process, a study's next variant, keeps its own)."""
+    before = list(_LOST_NOTE)
+    on_lost_signal(note)
+    try:
+        yield
+    finally:
+        _LOST_NOTE[:] = before
 
 
 def raise_pending() -> None:

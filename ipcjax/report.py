@@ -20,10 +20,9 @@ import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from ipcjax import interrupt
 from ipcjax.control.registry import entry, option_names, registered, spec_label
 from ipcjax.figures.sweep import write_figures
-from ipcjax.interrupt import Interrupted, on_lost_signal
+from ipcjax.interrupt import Interrupted, lost_signal_note
 from ipcjax.sim.metrics import metric, summary_names
 from ipcjax.sweep.stats import robustness_margin, summarize, worst_rollouts
 from ipcjax.sweep.store import ROLLOUTS_FILE, rollouts_dataset
@@ -53,18 +52,16 @@ def report_interrupts(out: str | Path):
     complete and how to write the report again; a signal whose exception is lost (the
     fallback ends the process) says the same."""
     out = Path(out)
-    # interrupt.py has no public way to read the note back; the one before is restored
-    # after, so that a later sweep of the same process (a study's variants) keeps its own
-    before = list(interrupt._LOST_NOTE)
-    on_lost_signal(lambda signum: f"interrupted by {signal.Signals(signum).name}: "
-                   + _interrupted_text(out))  # fmt: skip
-    try:
-        yield
-    except KeyboardInterrupt as exc:
-        signum = getattr(exc, "signum", signal.SIGINT)
-        raise Interrupted(signum, 0, 0, out, text=_interrupted_text(out)) from None
-    finally:
-        interrupt._LOST_NOTE[:] = before
+
+    def note(signum) -> str:
+        return f"interrupted by {signal.Signals(signum).name}: " + _interrupted_text(out)
+
+    with lost_signal_note(note):
+        try:
+            yield
+        except KeyboardInterrupt as exc:
+            signum = getattr(exc, "signum", signal.SIGINT)
+            raise Interrupted(signum, 0, 0, out, text=_interrupted_text(out)) from None
 
 
 # What the statistics and figures read of each rollout (besides keys, axes and the metrics
